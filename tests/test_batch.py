@@ -390,7 +390,7 @@ def test_cli_study_file_dry_run_and_usage(tmp_path, capsys):
 def test_cli_failed_run_exit_code_and_progress_bar(tmp_path, capsys):
     task = _task(tmp_path / "t.xml")
     code = main(["batch", MODEL, task, "-o", str(tmp_path / "out"), "--solver", "rigid", "--workers", "1",
-                 "--grid", "flexion=10|60"])
+                 "--grid", "flexion=10|60", "--progress", "bar"])
     assert code == 1
     cap = capsys.readouterr()
     assert "1 ok, 1 failed" in cap.out and "ok=1" in cap.err and "failed" in cap.err
@@ -573,10 +573,27 @@ def test_progress_bar_counts_match_its_position(tmp_path, capsys):
 
     task = _task(tmp_path / "t.xml")
     assert main(["batch", MODEL, task, "-o", str(tmp_path / "out"), "--solver", "rigid", "--workers", "1",
-                 "--grid", "flexion=0|10|20"]) == 0
+                 "--grid", "flexion=0|10|20", "--progress", "bar"]) == 0
     frames = re.findall(r"(\d+)/3 \[[^\]]*ok=(\d+), failed=(\d+)", capsys.readouterr().err)
     assert frames and frames[0][0] == "0"  # shown before the first run finishes
     assert all(int(n) == int(ok) + int(f) for n, ok, f in frames), frames
+
+
+@pytest.mark.parametrize("tty", [False, True])
+def test_progress_default_follows_the_terminal(tmp_path, capsys, monkeypatch, tty):
+    """Without --progress: the bar on a terminal, one log line per run into a file or pipe (no
+    carriage-return redraws in a log)."""
+    task = _task(tmp_path / "t.xml")
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: tty, raising=False)
+    assert main(["batch", MODEL, task, "-o", str(tmp_path / "out"), "--solver", "rigid", "--workers", "1",
+                 "--grid", "flexion=0|10"]) == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("spinekit batch: [")]
+    if tty:
+        assert "ok=2" in err and not lines
+    else:
+        assert "\r" not in err and "ok=" not in err
+        assert [ln.split("]")[0] for ln in lines] == ["spinekit batch: [1/2", "spinekit batch: [2/2"]
 
 
 def test_dry_run_tells_failed_from_never_run(tmp_path, capsys):

@@ -664,3 +664,31 @@ def test_a_refused_polish_of_an_inaccurate_point_is_reported_with_the_r502():
         assert "balances the equations" in r502 and "do not match its objective (P708)" in r502
     else:  # a solver that certifies this point: the refused polish is still reported
         assert "P708" in [d.code for d in res.diagnostics]
+
+
+def test_minmax_second_pass_on_a_thin_set():
+    """A frame of the thoracolumbar model without ribcage (holding 20 kg close at 30° flexion,
+    60 kg / 1.60 m subject, stiffness × 2, minmax under FDK; 108 equations, 436 muscles, 57
+    reactions) on which Clarabel fails outright on the second pass with the reactions
+    eliminated: its cap sits 1e-9 above the LP optimum and 76 muscles share it. The cap is
+    widened as for an inaccurate answer (it failed with R502 before); the first pass still
+    matches HiGHS's simplex and the answer balances the frame and keeps every activity at that
+    optimum. (Fixture: ``RecruitmentProblem`` arrays saved from that run, tests/data.)"""
+    from pathlib import Path
+
+    z = np.load(Path(__file__).parent / "data" / "minmax_thin_second_pass.npz")
+    mat = {k: sp.csc_array((z[f"{k}_data"], z[f"{k}_indices"], z[f"{k}_indptr"]), shape=tuple(z[f"{k}_shape"]))
+           for k in ("C_muscle", "C_reaction")}
+    prob = RecruitmentProblem(C_muscle=mat["C_muscle"], d=z["d"], strength=z["strength"],
+                              C_reaction=mat["C_reaction"])
+    ref = lp_reference(prob, upper=False)
+    res = Recruiter("minmax", eliminate_reactions=True).solve(prob)
+    assert res.max_residual <= 1e-6
+    assert res.objective[0] == pytest.approx(ref, rel=1e-8)
+    assert res.activations.max() == pytest.approx(ref, rel=1e-6)
+    assert int(np.sum(res.activations >= ref * (1 - 1e-5))) >= 70
+    # the same frame with the reactions as variables (no elimination) solves at the 1e-9 cap;
+    # Σu² of the widened pass lies below it and within 1 % (the set is thin, the optimum steep)
+    full = Recruiter("minmax").solve(prob)
+    assert res.objective[1] <= full.objective[1] * (1 + 1e-9)
+    assert res.objective[1] == pytest.approx(full.objective[1], rel=1e-2)

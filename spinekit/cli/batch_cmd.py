@@ -33,8 +33,11 @@ def configure(parser):
                         help="runs per executor task (default: chosen from runs per model and workers)")
     parser.add_argument("--force", action="store_true", help="re-run runs that already finished")
     parser.add_argument("--dry-run", action="store_true", help="list the runs (name and status) without running")
+    parser.add_argument("--progress", choices=("auto", "bar", "lines"), default="auto",
+                        help="progress on stderr: a bar, or one plain log line per run "
+                             "(auto: the bar on a terminal, lines otherwise, e.g. into a log file)")
     parser.add_argument("--quiet", "-q", action="store_true",
-                        help="no progress bar: one plain log line per run on stderr")
+                        help="no progress bar: one plain log line per run on stderr (= --progress lines)")
 
 
 def _usage(option: str, message: str):
@@ -115,7 +118,11 @@ def run(args) -> int:
         return f": warnings {row['warnings']}" if row.get("warnings") else ""
 
     bar = None
-    if args.quiet:
+    progress = "lines" if args.quiet else args.progress
+    if progress == "auto":
+        isatty = getattr(sys.stderr, "isatty", None)
+        progress = "bar" if callable(isatty) and isatty() else "lines"
+    if progress == "lines":
         on_start = None
 
         def on_run(row, counts, total):

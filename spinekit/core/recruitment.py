@@ -1138,7 +1138,16 @@ class Recruiter:
             sname = self.stage_solvers[min(s_, len(self.stage_solvers) - 1)]
             widen = 1.0
             while True:
-                it, st_ = self._run_stage(problem, prob, sname, s_)
+                try:
+                    it, st_ = self._run_stage(problem, prob, sname, s_)
+                except SpinekitError:
+                    # a later stage's set is thin (its cap sits within 1e-9 of the previous
+                    # optimum): an interior point may fail on it outright, as on 'inaccurate'
+                    if not s_ or widen >= 1e4:
+                        raise
+                    widen *= 100.0
+                    c.caps[s_ - 1].value = v + widen * (rel * abs(v) + abs_)
+                    continue
                 iters += it
                 stime += st_
                 status = prob.status
