@@ -692,3 +692,30 @@ def test_minmax_second_pass_on_a_thin_set():
     full = Recruiter("minmax").solve(prob)
     assert res.objective[1] <= full.objective[1] * (1 + 1e-9)
     assert res.objective[1] == pytest.approx(full.objective[1], rel=1e-2)
+
+
+def test_declared_cones_checked_for_every_formulation():
+    """The conformance check of the declared cones, on the polynomial's two cone forms, and on
+    a criterion whose declaration leaves out the cones it creates (it must fail)."""
+    from spinekit.plugins.criteria.polynomial import PolynomialCriterion
+    from spinekit.testing.criteria import check_declared_formulation, random_problem
+
+    prob = random_problem(0)[0]
+    for spec in ("polynomial:cone=power", "polynomial:cone=soc", "polynomial:p=2", "minmax:upper_bound=true"):
+        check_declared_formulation(registry.criterion(spec), prob)
+
+    class Undeclared(PolynomialCriterion):
+        name = "undeclared"
+        cones = ("zero", "nonneg")
+
+    with pytest.raises(AssertionError, match="not in its cones"):
+        check_declared_formulation(Undeclared(), prob)
+
+    class NotAnLP(PolynomialCriterion):
+        name = "not-an-lp"
+        problem_class = "lp"
+
+    with pytest.raises(AssertionError, match=r"\(lp\): creates"):
+        check_declared_formulation(NotAnLP(p=3.0), prob)  # second-order cones
+    with pytest.raises(AssertionError, match="declared lp but has a quadratic objective"):
+        check_declared_formulation(NotAnLP(p=2.0), prob)  # a QP

@@ -10,7 +10,8 @@ their package installed::
 (spinekit's own tests run it through ``tests/test_criteria_conformance.py``, which adds example
 third-party criteria installed from temporary distributions.)
 
-Checks: the declared class data; every option, set to another value, is stored under its own
+Checks: the declared class data (and that the compiled stages create only the declared
+cones, linear ones for ``lp``/``qp`` stages, no quadratic term in an ``lp`` stage); every option, set to another value, is stored under its own
 name (``get_params``), shows in ``spec()`` and changes equality and hash, and the spec string
 round-trips; the constructor only stores its options; DCP/DPP formulation; on random feasible
 problems the equilibrium residual is below 1e-6 N, bounds hold, the answer is no worse than any
@@ -36,6 +37,7 @@ parametrised criterion name).
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 import pytest
@@ -212,6 +214,43 @@ def test_formulation_is_dcp_and_dpp(make):
         assert stages, "compiled problem not cached"
         for p in stages:
             assert p.is_dcp() and p.is_dpp(), f"{crit.spec()} is not DPP"
+
+
+#: cvxpy's cone kinds (fields of its ConeDims), as named in a criterion's ``cones``
+CONE_KINDS = ("zero", "nonneg", "exp", "soc", "psd", "p3d", "pnd")
+
+
+def check_declared_formulation(crit, prob) -> None:
+    """The compiled problem of every stage creates only the cones the criterion declares in
+    ``cones``; a stage of class ``lp`` or ``qp`` (``stage_classes``, else ``problem_class``)
+    has linear cones only, and an ``lp`` stage no quadratic objective (the solver choice per
+    stage relies on both)."""
+    import cvxpy as cp
+
+    rec = recruiter(crit)
+    rec.solve(prob)
+    classes = tuple(getattr(crit, "stage_classes", ()) or ())
+    for s, p in enumerate(rec.compiled_problems(prob)):
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Reading from a sparse CVXPY")
+            data = p.get_problem_data(cp.CLARABEL)[0]
+        dims = data["dims"]
+        created = {k for k in CONE_KINDS if getattr(dims, k, 0)}
+        assert created <= set(crit.cones), \
+            f"{crit.spec()}, stage {s + 1}: creates cones {sorted(created - set(crit.cones))} not in its cones {crit.cones}"
+        cls = classes[min(s, len(classes) - 1)] if classes else crit.problem_class
+        if cls in ("lp", "qp"):
+            assert created <= {"zero", "nonneg"}, f"{crit.spec()}, stage {s + 1} ({cls}): creates {sorted(created)}"
+        if cls == "lp":
+            P = data.get("P")
+            assert P is None or P.nnz == 0 or not np.any(P.data), \
+                f"{crit.spec()}, stage {s + 1} is declared lp but has a quadratic objective"
+
+
+def test_declared_cones_and_class_match_the_compiled_problem(make):
+    prob, _, _ = random_problem(0)
+    for crit in variants(make):
+        check_declared_formulation(crit, prob)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])

@@ -21,7 +21,7 @@ class PolynomialCriterion(Criterion):
     name: ClassVar[str] = "polynomial"
     description: ClassVar[str] = "sum of weighted activations to the power p (default 3)"
     problem_class: ClassVar[str] = "conic"
-    cones: ClassVar[tuple[str, ...]] = ("zero", "nonneg", "soc")
+    cones: ClassVar[tuple[str, ...]] = ("zero", "nonneg", "soc", "p3d")  # p3d: cone=power
     solvers: ClassVar[tuple[str, ...]] = ("CLARABEL", "SCS", "MOSEK")
 
     def __init__(self, p: float = 3.0, upper_bound: bool = False, weight: str = "none",
