@@ -1,6 +1,6 @@
 """Checks for a model author (QA findings): task variables and subjects a model ignores
 (T408, T409), what `validate` shares with `run` (K301, T404), body poses that open a joint
-(M218), a path point given twice (M212)."""
+(M218), a path point given twice (M212), M209 next to other errors."""
 
 import glob
 import json
@@ -104,3 +104,17 @@ def test_body_pos_that_opens_a_joint_is_m218(tmp_path, capsys):
     assert line.startswith(f"{path}:17: M218: joint 'pelvis_ground' (weld)") and "tz = 5 mm" in line
     assert main(["info", path]) == 0  # info's centre of mass uses that pose: it says so too
     assert ": M218: " in capsys.readouterr().err
+
+
+def test_zero_length_segment_is_reported_with_the_other_errors(tmp_path, capsys):
+    """M209 comes in the same pass as an unrelated error (it used to wait until the rest of
+    the model was valid); a model whose posture cannot be built still gets its other errors."""
+    text = open(SMALL, encoding="utf-8").read()
+    head, tail = text.rsplit("</model>", 1)
+    extra = ('  <muscle name="zero_m" strength="10"><path><point body="L5" pos="0 0.01 0"/>'
+             '<via body="L5" pos="0 0.01 0"/><point body="L4" pos="0 0.02 0"/></path></muscle>\n'
+             '  <load name="ghost" body="no_such_body" at="0 0 0" force="0 -1 0"/>\n')
+    path = _file(tmp_path, "m.xml", head + extra + "</model>" + tail)
+    assert main(["validate", path]) == 1
+    codes = [ln.split(": ")[1] for ln in capsys.readouterr().err.splitlines() if ln.startswith(path)]
+    assert sorted(codes) == ["M202", "M209"], codes

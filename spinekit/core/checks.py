@@ -42,8 +42,7 @@ def check_model(model: Model, col: Collector) -> Model:
     if model.reference_mass is not None and not (model.reference_mass > 0 and model.reference_height > 0):
         _add(col, 0, "M215", "reference-subject mass and height must be positive")
     model = dataclasses.replace(model, muscles=muscles, springs=springs, contacts=contacts)
-    if not col.errors:
-        _check_lengths(model, col)
+    _check_lengths(model, col)
     return model
 
 
@@ -310,24 +309,39 @@ def _check_inertia(b, col: Collector) -> None:
 
 
 def _check_lengths(model: Model, col: Collector) -> None:
-    """Zero-length muscle segments and springs in the neutral posture (M209)."""
+    """Zero-length muscle segments and springs in the neutral posture (M209). Also next to
+    other errors, for the elements whose points have bodies and positions, as long as the
+    neutral posture can be built at all (otherwise those errors say why)."""
     from spinekit.core.posture import neutral_poses
 
-    poses = neutral_poses(model)
+    try:
+        poses = neutral_poses(model)
+    except (KeyError, ValueError, IndexError, TypeError, AttributeError):
+        if col.errors:
+            return
+        raise
+    known = set(poses.names) | {GROUND}
 
     def world(p: PathPoint):
+        if p is None or p.body not in known or p.pos is None or len(p.pos) != 3:
+            return None
         r, R = poses.pose(p.body)
-        return r + R @ np.asarray(p.pos)
+        return r + R @ np.asarray(p.pos, float)
 
     for mu in model.muscles:
         pts = [world(p) for p in mu.path]
+        if any(q is None for q in pts):
+            continue
         seg = [float(np.linalg.norm(b - a)) for a, b in zip(pts, pts[1:])]
         if seg and min(seg) < 1e-6:
             k = int(np.argmin(seg))
             _add(col, mu.line, "M209", f"muscle '{mu.name}': path segment {k + 1} has zero length in the neutral "
                  "posture (two points coincide), so its direction is undefined")
     for s in model.springs:
-        if float(np.linalg.norm(world(s.b) - world(s.a))) < 1e-9 and (s.rest_length is None or s.rest_length > 0):
+        a, b = world(s.a), world(s.b)
+        if a is None or b is None:
+            continue
+        if float(np.linalg.norm(b - a)) < 1e-9 and (s.rest_length is None or s.rest_length > 0):
             _add(col, s.line, "M209", f"spring '{s.name}': its two ends coincide in the neutral posture")
 
 
