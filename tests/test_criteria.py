@@ -666,6 +666,18 @@ def test_a_refused_polish_of_an_inaccurate_point_is_reported_with_the_r502():
         assert "P708" in [d.code for d in res.diagnostics]
 
 
+def saved_problem(name: str) -> RecruitmentProblem:
+    """A RecruitmentProblem saved from a run (tests/data/NAME: sparse C_muscle and C_reaction,
+    d, strength; every reaction free)."""
+    import os
+
+    z = np.load(os.path.join(os.path.dirname(__file__), "data", name))
+    mat = {k: sp.csc_array((z[f"{k}_data"], z[f"{k}_indices"], z[f"{k}_indptr"]), shape=tuple(z[f"{k}_shape"]))
+           for k in ("C_muscle", "C_reaction")}
+    return RecruitmentProblem(C_muscle=mat["C_muscle"], d=z["d"], strength=z["strength"],
+                              C_reaction=mat["C_reaction"])
+
+
 def test_minmax_second_pass_on_a_thin_set():
     """A frame of the thoracolumbar model without ribcage (holding 20 kg close at 30° flexion,
     60 kg / 1.60 m subject, stiffness × 2, minmax under FDK; 108 equations, 436 muscles, 57
@@ -674,13 +686,7 @@ def test_minmax_second_pass_on_a_thin_set():
     widened as for an inaccurate answer (it failed with R502 before); the first pass still
     matches HiGHS's simplex and the answer balances the frame and keeps every activity at that
     optimum. (Fixture: ``RecruitmentProblem`` arrays saved from that run, tests/data.)"""
-    from pathlib import Path
-
-    z = np.load(Path(__file__).parent / "data" / "minmax_thin_second_pass.npz")
-    mat = {k: sp.csc_array((z[f"{k}_data"], z[f"{k}_indices"], z[f"{k}_indptr"]), shape=tuple(z[f"{k}_shape"]))
-           for k in ("C_muscle", "C_reaction")}
-    prob = RecruitmentProblem(C_muscle=mat["C_muscle"], d=z["d"], strength=z["strength"],
-                              C_reaction=mat["C_reaction"])
+    prob = saved_problem("minmax_thin_second_pass.npz")
     ref = lp_reference(prob, upper=False)
     res = Recruiter("minmax", eliminate_reactions=True).solve(prob)
     assert res.max_residual <= 1e-6
@@ -719,3 +725,28 @@ def test_declared_cones_checked_for_every_formulation():
         check_declared_formulation(NotAnLP(p=3.0), prob)  # second-order cones
     with pytest.raises(AssertionError, match="declared lp but has a quadratic objective"):
         check_declared_formulation(NotAnLP(p=2.0), prob)  # a QP
+
+
+def test_failed_eliminated_solve_is_solved_with_the_reactions_as_variables():
+    """A frame of the thoracolumbar model with ribcage (standing, minmax under FDK; 234
+    equations, 436 muscles, 183 reactions) whose second pass Clarabel answers only
+    'optimal_inaccurate' with the reactions eliminated, even with the cap widened (it was R502,
+    so `spinekit run … standing.xml --criterion minmax` failed). The Recruiter solves it again
+    with the reactions as variables: the answer is that of a Recruiter that never eliminates,
+    first pass equal to HiGHS's simplex; the structure then stays uneliminated until
+    reset_warm_starts()."""
+    prob = saved_problem("minmax_ribcage_standing.npz")
+    rec = Recruiter("minmax", eliminate_reactions=True)
+    res = rec.solve(prob)
+    assert rec.cache_info()["elimination_fallbacks"] == 1
+    plain = Recruiter("minmax").solve(prob)
+    np.testing.assert_array_equal(res.forces, plain.forces)
+    np.testing.assert_array_equal(res.reactions, plain.reactions)
+    assert res.max_residual <= 1e-6
+    assert res.objective[0] == pytest.approx(lp_reference(prob, upper=False), rel=1e-8)
+    compilations = rec.compilations
+    rec.solve(prob)  # straight to the kept formulation: no second failure, no compile
+    assert rec.cache_info()["elimination_fallbacks"] == 1 and rec.compilations == compilations
+    rec.reset_warm_starts()
+    rec.solve(prob)
+    assert rec.cache_info()["elimination_fallbacks"] == 2

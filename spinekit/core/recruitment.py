@@ -32,7 +32,11 @@ space of the free reaction columns, computed per connected block of those column
 reaction that touches few equations keeps the projection sparse), solves for the muscles (and
 unilateral reactions and reserves) only, and recovers λ by least squares afterwards. It gives
 the same forces as keeping λ free (tested). It pays off when the free reactions are local; a
-serial chain whose joint reactions couple every body yields one dense block instead.
+serial chain whose joint reactions couple every body yields one dense block instead. The
+projected problem can be numerically harder: when a solve with elimination fails (``R502``) it
+is solved again with the reactions as variables, and that structure stays so until
+``reset_warm_starts()`` (``cache_info()["elimination_fallbacks"]``; minmax's second pass on the
+thoracolumbar models needs it).
 
 Every solve checks the solver status: an infeasible frame raises ``R501`` naming the worst
 equations with their residual from a bounded least-squares fit (f within bounds), an inaccurate
@@ -797,11 +801,13 @@ class Recruiter:
         self._svd_cache: dict = {}
         self._null_cache: dict = {}
         self._warm: OrderedDict[tuple, _Warm] = OrderedDict()
+        self._keep_reactions: set = set()  # structures solved without elimination (it failed)
         self.compilations = 0   #: number of CVXPY problems built (cache misses)
         self.hits = 0           #: number of solves that re-used a compiled problem (any path)
         self.warm_solves = 0    #: solves answered by the warm active-set fast path
         self.fallbacks = 0      #: fast-path attempts that did not verify (→ interior point)
         self.memo_hits = 0      #: solves of exactly the previous problem (answer re-used)
+        self.elimination_fallbacks = 0  #: eliminated solves that failed and were re-solved without
 
     def __getstate__(self) -> dict:
         """Pickling (e.g. a solver sent to Dask workers) drops the compiled problems; they are
@@ -811,6 +817,7 @@ class Recruiter:
         state["_svd_cache"] = {}
         state["_null_cache"] = {}
         state["_warm"] = OrderedDict()
+        state["_keep_reactions"] = set()
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -886,17 +893,21 @@ class Recruiter:
     def cache_info(self) -> dict[str, int]:
         """``{"structures": cached, "compilations": misses, "hits": re-uses, "warm_solves":
         fast-path answers, "fallbacks": fast-path attempts that fell back to the interior
-        point, "memo_hits": repeated problems}``."""
+        point, "memo_hits": repeated problems, "elimination_fallbacks": solves with the
+        reactions eliminated that failed (R502) and were solved again with them as variables}``."""
         return {"structures": len(self._cache), "compilations": self.compilations, "hits": self.hits,
                 "warm_solves": self.warm_solves, "fallbacks": self.fallbacks,
-                "memo_hits": self.memo_hits}
+                "memo_hits": self.memo_hits, "elimination_fallbacks": self.elimination_fallbacks}
 
     def reset_warm_starts(self) -> None:
         """Forget the previous solutions the fast path starts from (compiled problems are kept).
         Call it at the start of an independent run (``core.study`` does, through the solver's
         ``reset_warm_starts``) so that its answers do not depend, even at round-off, on what
-        this Recruiter solved before: a batch then gives the same bytes with any executor."""
+        this Recruiter solved before: a batch then gives the same bytes with any executor.
+        Structures that fell back from reaction elimination (``elimination_fallbacks``) try
+        it again."""
         self._warm.clear()
+        self._keep_reactions.clear()
 
     def compiled_problems(self, problem: RecruitmentProblem) -> list:
         """The cvxpy Problems (one per lexicographic stage) used for ``problem``'s structure, or
@@ -1084,12 +1095,27 @@ class Recruiter:
                                       wkey, vkey, nu, onU, ws.compiled, ws.dpp)
             self.fallbacks += 1
             fallback = True
-        return self._solve_full(problem, w, t0, wkey, vkey, fallback)
+        skey = (problem.structure_key(), self._criterion_structure())
+        if skey in self._keep_reactions:
+            return self._solve_full(problem, w, t0, wkey, vkey, fallback, eliminate=False)
+        try:
+            return self._solve_full(problem, w, t0, wkey, vkey, fallback)
+        except SpinekitError as exc:
+            if self._elimination(problem) is None or not any(d.code == "R502" for d in exc.diagnostics):
+                raise
+            # the projected problem can be numerically harder (Clarabel fails or stops inaccurate
+            # on minmax's thin second pass on the thoracolumbar models): the same problem with the
+            # reactions as variables gives the same forces; this structure keeps them until
+            # reset_warm_starts()
+            self.elimination_fallbacks += 1
+            self._keep_reactions.add(skey)
+            return self._solve_full(problem, w, t0, wkey, vkey, fallback, eliminate=False)
 
-    def _solve_full(self, problem, w, t0, wkey, vkey, fallback: bool) -> RecruitmentResult:
-        """The compiled CVXPY problem(s), polish, refinement (every stage, interior point)."""
+    def _solve_full(self, problem, w, t0, wkey, vkey, fallback: bool, eliminate: bool = True) -> RecruitmentResult:
+        """The compiled CVXPY problem(s), polish, refinement (every stage, interior point);
+        ``eliminate=False`` keeps the free reactions as variables even when eliminating."""
         crit = self.criterion
-        elim = self._elimination(problem)
+        elim = self._elimination(problem) if eliminate else None
         key = self._key(problem, elim)
         A_full = problem.muscle_matrix
         Other = self._other_matrix(problem, elim)
