@@ -681,23 +681,32 @@ def saved_problem(name: str) -> RecruitmentProblem:
 def test_minmax_second_pass_on_a_thin_set():
     """A frame of the thoracolumbar model without ribcage (holding 20 kg close at 30° flexion,
     60 kg / 1.60 m subject, stiffness × 2, minmax under FDK; 108 equations, 436 muscles, 57
-    reactions) on which Clarabel fails outright on the second pass with the reactions
-    eliminated: its cap sits 1e-9 above the LP optimum and 76 muscles share it. The cap is
-    widened as for an inaccurate answer (it failed with R502 before); the first pass still
-    matches HiGHS's simplex and the answer balances the frame and keeps every activity at that
-    optimum. (Fixture: ``RecruitmentProblem`` arrays saved from that run, tests/data.)"""
+    reactions; fixture: the RecruitmentProblem saved from that run). 76 muscles share the
+    maximum; at the cap slack 1e-9 Clarabel fails outright on the second pass with the reactions
+    eliminated (R502 before the cap was widened on failure) and, where it answers, the answer
+    depends on the formulation by 6 N in the reactions, above FDK's 0.5 N tolerance; the exact
+    optimum cannot be certified. The default solves the second pass again at slack 1e-5: first
+    pass equal to HiGHS's simplex, the maximum within that slack of it, and the same reactions
+    with or without elimination to 1e-3 N."""
     prob = saved_problem("minmax_thin_second_pass.npz")
     ref = lp_reference(prob, upper=False)
-    res = Recruiter("minmax", eliminate_reactions=True).solve(prob)
-    assert res.max_residual <= 1e-6
-    assert res.objective[0] == pytest.approx(ref, rel=1e-8)
-    assert res.activations.max() == pytest.approx(ref, rel=1e-6)
-    assert int(np.sum(res.activations >= ref * (1 - 1e-5))) >= 70
-    # the same frame with the reactions as variables (no elimination) solves at the 1e-9 cap;
-    # Σu² of the widened pass lies below it and within 1 % (the set is thin, the optimum steep)
-    full = Recruiter("minmax").solve(prob)
-    assert res.objective[1] <= full.objective[1] * (1 + 1e-9)
-    assert res.objective[1] == pytest.approx(full.objective[1], rel=1e-2)
+    res = {}
+    for elim in (True, False):
+        rec = Recruiter("minmax", eliminate_reactions=elim)
+        res[elim] = rec.solve(prob)
+        assert rec.cache_info()["loose_solves"] == 1
+        assert res[elim].max_residual <= 1e-6
+        assert res[elim].objective[0] == pytest.approx(ref, rel=1e-8)
+        assert ref <= res[elim].activations.max() <= ref * (1 + 1.1e-5)
+        again = rec.solve(prob)  # the structure stays at the loose slack: the same answer
+        assert rec.cache_info()["loose_solves"] == 2
+        np.testing.assert_array_equal(again.forces, res[elim].forces)
+    np.testing.assert_allclose(res[True].reactions, res[False].reactions, rtol=0, atol=1e-3)
+    # at slack 1e-9 (no second solve) the failed pass is widened (×100) instead of R502
+    rec = Recruiter("minmax:slack=1e-9", eliminate_reactions=True)
+    tight = rec.solve(prob)
+    assert rec.cache_info()["loose_solves"] == 0
+    assert ref <= tight.activations.max() <= ref * (1 + 1e-5) and tight.max_residual <= 1e-6
 
 
 def test_declared_cones_checked_for_every_formulation():

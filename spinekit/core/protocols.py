@@ -233,6 +233,9 @@ class Criterion(Plugin):
     #: stages is held at ≤ v_j·(1 + rel) + abs, v_j its value at the (refined, exactly balanced)
     #: solution of stage j
     lexicographic_tol: ClassVar[tuple[float, float]] = (1e-9, 1e-12)
+    #: relative cap slack for a second solve of a two-stage criterion whose exact optimum at
+    #: ``lexicographic_tol`` cannot be certified (the Recruiter's ``_tighten``); None: no second solve
+    lexicographic_fallback: ClassVar[float | None] = None
 
     upper_bound: bool = False
     weight: str = "none"

@@ -121,6 +121,12 @@ SOLVER_SKILLS: dict[str, tuple[str, ...]] = {
 
 _HIGHS_QUIET = False
 
+#: the relative cap slack up to which a later lexicographic stage that fails, is infeasible or
+#: only inaccurate is widened and solved again (×100 per retry, twice at most): 0.1 % of the
+#: earlier optimum (minmax: of the largest activity), beyond which the stage would no longer
+#: keep to it
+WIDEN_LIMIT = 1e-3
+
 
 def _silence_highs_banner() -> None:
     """HiGHS prints a banner to the C-level stdout on the first ``Highs()`` of a process, even
@@ -802,12 +808,14 @@ class Recruiter:
         self._null_cache: dict = {}
         self._warm: OrderedDict[tuple, _Warm] = OrderedDict()
         self._keep_reactions: set = set()  # structures solved without elimination (it failed)
+        self._loose: set = set()           # structures solved at the criterion's lexicographic_fallback
         self.compilations = 0   #: number of CVXPY problems built (cache misses)
         self.hits = 0           #: number of solves that re-used a compiled problem (any path)
         self.warm_solves = 0    #: solves answered by the warm active-set fast path
         self.fallbacks = 0      #: fast-path attempts that did not verify (→ interior point)
         self.memo_hits = 0      #: solves of exactly the previous problem (answer re-used)
         self.elimination_fallbacks = 0  #: eliminated solves that failed and were re-solved without
+        self.loose_solves = 0   #: lexicographic solves repeated at ``lexicographic_fallback``
 
     def __getstate__(self) -> dict:
         """Pickling (e.g. a solver sent to Dask workers) drops the compiled problems; they are
@@ -818,6 +826,7 @@ class Recruiter:
         state["_null_cache"] = {}
         state["_warm"] = OrderedDict()
         state["_keep_reactions"] = set()
+        state["_loose"] = set()
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -894,20 +903,24 @@ class Recruiter:
         """``{"structures": cached, "compilations": misses, "hits": re-uses, "warm_solves":
         fast-path answers, "fallbacks": fast-path attempts that fell back to the interior
         point, "memo_hits": repeated problems, "elimination_fallbacks": solves with the
-        reactions eliminated that failed (R502) and were solved again with them as variables}``."""
+        reactions eliminated that failed (R502) and were solved again with them as variables,
+        "loose_solves": lexicographic solves repeated at the criterion's
+        lexicographic_fallback}``."""
         return {"structures": len(self._cache), "compilations": self.compilations, "hits": self.hits,
                 "warm_solves": self.warm_solves, "fallbacks": self.fallbacks,
-                "memo_hits": self.memo_hits, "elimination_fallbacks": self.elimination_fallbacks}
+                "memo_hits": self.memo_hits, "elimination_fallbacks": self.elimination_fallbacks,
+                "loose_solves": self.loose_solves}
 
     def reset_warm_starts(self) -> None:
         """Forget the previous solutions the fast path starts from (compiled problems are kept).
         Call it at the start of an independent run (``core.study`` does, through the solver's
         ``reset_warm_starts``) so that its answers do not depend, even at round-off, on what
         this Recruiter solved before: a batch then gives the same bytes with any executor.
-        Structures that fell back from reaction elimination (``elimination_fallbacks``) try
-        it again."""
+        Structures that fell back from reaction elimination (``elimination_fallbacks``) or to
+        the criterion's ``lexicographic_fallback`` (``loose_solves``) try the first way again."""
         self._warm.clear()
         self._keep_reactions.clear()
+        self._loose.clear()
 
     def compiled_problems(self, problem: RecruitmentProblem) -> list:
         """The cvxpy Problems (one per lexicographic stage) used for ``problem``'s structure, or
@@ -1095,7 +1108,7 @@ class Recruiter:
                                       wkey, vkey, nu, onU, ws.compiled, ws.dpp)
             self.fallbacks += 1
             fallback = True
-        skey = (problem.structure_key(), self._criterion_structure())
+        skey = wkey if wkey is not None else self._warm_key(problem)
         if skey in self._keep_reactions:
             return self._solve_full(problem, w, t0, wkey, vkey, fallback, eliminate=False)
         try:
@@ -1113,7 +1126,36 @@ class Recruiter:
 
     def _solve_full(self, problem, w, t0, wkey, vkey, fallback: bool, eliminate: bool = True) -> RecruitmentResult:
         """The compiled CVXPY problem(s), polish, refinement (every stage, interior point);
-        ``eliminate=False`` keeps the free reactions as variables even when eliminating."""
+        ``eliminate=False`` keeps the free reactions as variables even when eliminating.
+
+        A lexicographic criterion with ``lexicographic_fallback`` (minmax's ``slack``) whose
+        exact optimum cannot be certified at its ``lexicographic_tol`` (the cap cannot be
+        tightened, or the later stage fails) is solved again with that relative cap slack, and
+        so is every later problem of that structure until ``reset_warm_starts()``."""
+        crit = self.criterion
+        rel = float(crit.lexicographic_tol[0])
+        loose = getattr(crit, "lexicographic_fallback", None)
+        if loose is None or not float(loose) > rel:
+            return self._solve_once(problem, w, t0, wkey, vkey, fallback, eliminate, rel)[0]
+        skey = wkey if wkey is not None else self._warm_key(problem)
+        if skey not in self._loose:
+            try:
+                res, certified = self._solve_once(problem, w, t0, wkey, vkey, fallback, eliminate, rel)
+                if certified:
+                    return res
+            except SpinekitError as exc:
+                if not any(d.code == "R502" for d in exc.diagnostics):
+                    raise
+            # this structure stays at the loose slack until reset_warm_starts(): an FDK iteration
+            # must not switch between the two answers from one posture to the next
+            self._loose.add(skey)
+        self.loose_solves += 1
+        return self._solve_once(problem, w, t0, wkey, vkey, fallback, eliminate, float(loose))[0]
+
+    def _solve_once(self, problem, w, t0, wkey, vkey, fallback: bool, eliminate: bool,
+                    rel: float) -> tuple[RecruitmentResult, bool]:
+        """One solve of every stage with the relative cap slack ``rel``; returns the result and
+        whether a two-stage answer is the certified exact optimum (its cap tightened)."""
         crit = self.criterion
         elim = self._elimination(problem) if eliminate else None
         key = self._key(problem, elim)
@@ -1152,7 +1194,7 @@ class Recruiter:
         polish = self.polish
         values: list[float] = []
         iters, stime = 0, 0.0
-        rel, abs_ = crit.lexicographic_tol
+        abs_ = float(crit.lexicographic_tol[1])
         last = len(c.stages) - 1
         polished: tuple | None = None
         exact: tuple | None = None   # (ν, onU) of an exact single-stage polish
@@ -1163,17 +1205,26 @@ class Recruiter:
                 c.caps[s_ - 1].value = v + rel * abs(v) + abs_
             sname = self.stage_solvers[min(s_, len(self.stage_solvers) - 1)]
             widen = 1.0
+
+            def widened() -> bool:
+                """Widen a later stage's cap ×100 (twice at most, never beyond the relative
+                slack WIDEN_LIMIT) for another solve; False when it may not."""
+                nonlocal widen
+                if not s_ or widen >= 1e4 or 100.0 * widen * rel > WIDEN_LIMIT:
+                    return False
+                widen *= 100.0
+                c.caps[s_ - 1].value = v + widen * (rel * abs(v) + abs_)
+                return True
+
             while True:
                 try:
                     it, st_ = self._run_stage(problem, prob, sname, s_)
                 except SpinekitError:
-                    # a later stage's set is thin (its cap sits within 1e-9 of the previous
+                    # a later stage's set is thin (its cap sits just above the previous
                     # optimum): an interior point may fail on it outright, as on 'inaccurate'
-                    if not s_ or widen >= 1e4:
-                        raise
-                    widen *= 100.0
-                    c.caps[s_ - 1].value = v + widen * (rel * abs(v) + abs_)
-                    continue
+                    if widened():
+                        continue
+                    raise
                 iters += it
                 stime += st_
                 status = prob.status
@@ -1198,12 +1249,8 @@ class Recruiter:
                             polished = (xp, hp)
                             status = "optimal"
                         break
-                if not s_ or status not in ("optimal_inaccurate", "infeasible", "infeasible_inaccurate"):
+                if status not in ("optimal_inaccurate", "infeasible", "infeasible_inaccurate") or not widened():
                     break
-                if widen >= 1e4:
-                    break
-                widen *= 100.0  # otherwise widen the cap (×100, twice) and solve again
-                c.caps[s_ - 1].value = v + widen * (rel * abs(v) + abs_)
             if status in ("infeasible", "infeasible_inaccurate"):
                 if s_ == 0:
                     raise self._infeasible(problem)
@@ -1260,11 +1307,12 @@ class Recruiter:
                     xp, hp = self._polish(problem, c, x, values, c.w.value)
                     if hp is not None and self._polish_kept(c, problem, last, xp, values[-1], diags) is not None:
                         x, hi = xp, hp
+        certified = False
         if self.polish and len(values) == 2:
             if hi is None:  # polish failed (e.g. the cap's slack blurred the active set)
                 ub = 1.0 if getattr(crit, "upper_bound", False) else np.inf
                 hi = x[:problem.n] >= ub - 1e-9
-            x = self._tighten(problem, c, x, values, c.w.value, hi)
+            x, certified = self._tighten(problem, c, x, values, c.w.value, hi, (rel, abs_))
         if exact is not None and last == 0:
             values = [v_exact]  # the value at the exact point
         # redundancy of the reaction columns is structural in practice: checked when a
@@ -1273,7 +1321,7 @@ class Recruiter:
             c.deficient = self._deficient_reactions(problem, elim)
         nu, onU = exact if exact is not None else (None, None)
         return self._conclude(problem, x, values, iters, stime, compiled_now, diags, c.deficient,
-                              "interior point", fallback, t0, wkey, vkey, nu, onU, c, c.dpp)
+                              "interior point", fallback, t0, wkey, vkey, nu, onU, c, c.dpp), certified
 
     def _p704(self, problem) -> Diagnostic:
         return Diagnostic(problem.source, 0, "P704",
@@ -1574,25 +1622,27 @@ class Recruiter:
             held[:] = False
         return res, x
 
-    def _tighten(self, problem, c: _Compiled, x, values, w, hi) -> np.ndarray:
+    def _tighten(self, problem, c: _Compiled, x, values, w, hi, tol) -> tuple[np.ndarray, bool]:
         """Exact first-stage optimum for a two-stage criterion whose second-stage bounds are
         affine in the cap (min/max: uᵢ ≤ cap/wᵢ). With the muscles at the cap moving together
         as ``upper(c)``, the equations determine c; the second stage is then re-polished at
-        that exact cap, so the muscles at the maximum share exactly the same activity."""
+        that exact cap, so the muscles at the maximum share exactly the same activity.
+        ``tol``: the (relative, absolute) cap slack the stage was solved with. Returns the
+        point and whether it was tightened (else ``x`` unchanged)."""
         crit = self.criterion
         n, kU, nr = problem.n, int(problem.unilateral.sum()), problem.n_reserves
         try:
             up0 = np.broadcast_to(np.asarray(crit.polish_terms(1, w, [0.0])[2], float), (n,))
             up1 = np.broadcast_to(np.asarray(crit.polish_terms(1, w, [1.0])[2], float), (n,))
         except Exception:  # noqa: BLE001 - hook not affine in the cap
-            return x
+            return x, False
         slope = up1 - up0
         if not np.all(np.isfinite(slope)) or np.all(slope <= 0):
-            return x
+            return x, False
         u = x[:n]
         a = x[n + kU:n + kU + nr]
         lamU = x[n:n + kU]
-        rel, abs_ = crit.lexicographic_tol
+        rel, abs_ = tol
         res_cost = 0.0
         if nr:
             import cvxpy as cp
@@ -1610,7 +1660,7 @@ class Recruiter:
         for thr in (1e-6, 1e-5, 1e-4, 1e-3, 1e-2):
             H = (slope > 0) & (u >= at_cap - thr * np.abs(at_cap))
             if not H.any():
-                return x
+                return x, False
             Z = (u <= 1e-6 * max(1e-12, float(u.max()))) & ~H  # (unpolished zeros ≈ 1e-8)
             ub_fixed = hi & ~H
             F = ~(H | Z | ub_fixed)
@@ -1634,13 +1684,13 @@ class Recruiter:
                 continue  # the cap is not pinned down by this set: widen it
             cap_exact = float(qc @ qr / (qc @ qc))
             if np.linalg.norm(qc * cap_exact - qr) > 1e-8 * max(1.0, np.linalg.norm(qr)):
-                return x  # inconsistent: the active set guess is wrong
+                return x, False  # inconsistent: the active set guess is wrong
             if not (cap_used * (1 - 1e-3) - 1e-12 <= cap_exact <= cap_used * (1 + 1e-6) + 1e-12):
-                return x
+                return x, False
             xn, ok = self._polish(problem, c, x, values, w, caps=[cap_exact * (1 + 1e-14) + 1e-300],
                                   trust_active=True)
-            return xn if ok is not None else x
-        return x
+            return (xn, True) if ok is not None else (x, False)
+        return x, False
 
     def _polish(self, problem, c: _Compiled, x: np.ndarray, values: list[float], w,
                 caps: list[float] | None = None, trust_active: bool = False):

@@ -6,8 +6,20 @@ subject to max wᵢ uᵢ ≤ u*·(1 + ε) + 1e-12 with u* the first pass's optim
 exactly balanced, refined solution) and ε = 1e-9 (``Criterion.lexicographic_tol``). The second
 pass is a QP and is polished to its exact active-set solution, and the cap is then tightened to
 the exact optimum the active set implies, so all the muscles that can help end at the same
-activity u* (to round-off). With ``solver=HIGHS`` the LP pass runs on HiGHS and the QP pass on
-Clarabel (HiGHS's QP solver fails on some second passes); results report ``HIGHS+CLARABEL``.
+activity u* (to round-off).
+
+Where that exact optimum cannot be certified — on the thoracolumbar models, short of strength
+(R506), when many muscles share the maximum, the patterns within ε of it form a set too thin
+for an interior point to resolve: Clarabel fails or stops inaccurate, or its answers scatter by
+~1 % in the reactions from one posture to the next, and FDK iterations on them stall for
+minutes — the second pass is solved again with the cap's relative slack ``slack`` (default
+1e-5: 1000 × Clarabel's feasibility tolerance, so the set is wide enough to resolve), and so
+are the later frames and FDK iterations of the run (the Recruiter keeps the structure at that
+slack until ``reset_warm_starts()``, which every run calls first). That
+answer depends on the slack: on such frames the spinal loads change by up to ~2 % between
+1e-6 and 1e-5 (docs/plugins.md, "minmax"). With ``solver=HIGHS`` the LP pass runs on HiGHS
+and the QP pass on Clarabel (HiGHS's QP solver fails on some second passes); results report
+``HIGHS+CLARABEL``.
 """
 
 from __future__ import annotations
@@ -19,7 +31,9 @@ from spinekit.core.protocols import Criterion
 
 class MinMaxCriterion(Criterion):
     """max wᵢ uᵢ, then Σ wᵢ uᵢ² at that maximum (second pass). Options: ``upper_bound``
-    (f ≤ N), ``weight``, ``second_pass`` (true; false leaves the LP's arbitrary vertex)."""
+    (f ≤ N), ``weight``, ``second_pass`` (true; false leaves the LP's arbitrary vertex),
+    ``slack`` (relative slack of the second pass's cap on the maximum where its exact optimum
+    cannot be certified, dimensionless, 0–0.01; default 1e-5)."""
 
     name: ClassVar[str] = "minmax"
     description: ClassVar[str] = "minimise the largest activation (LP), unique by a quadratic second pass"
@@ -28,10 +42,26 @@ class MinMaxCriterion(Criterion):
     cones: ClassVar[tuple[str, ...]] = ("zero", "nonneg")
     solvers: ClassVar[tuple[str, ...]] = ("CLARABEL", "HIGHS", "MOSEK")
 
-    def __init__(self, upper_bound: bool = False, weight: str = "none", second_pass: bool = True):
+    def __init__(self, upper_bound: bool = False, weight: str = "none", second_pass: bool = True,
+                 slack: float = 1e-5):
         self.upper_bound = upper_bound
         self.weight = weight
         self.second_pass = second_pass
+        self.slack = slack
+
+    def validate(self, source: str = "<plugins>") -> None:
+        super().validate(source)
+        e = self.slack
+        if isinstance(e, bool) or not isinstance(e, (int, float)) or not 0.0 <= float(e) <= 0.01:
+            from spinekit.core.errors import Diagnostic, SpinekitError
+
+            raise SpinekitError(Diagnostic(source, 0, "P703",
+                                           f"criterion 'minmax': slack must be a number in [0, 0.01], got {e!r}"))
+
+    @property
+    def lexicographic_fallback(self) -> float:
+        """The cap's relative slack for the second solve of an uncertified second pass (``slack``)."""
+        return float(self.slack)
 
     def objectives(self, u, w) -> list:
         import cvxpy as cp
