@@ -702,6 +702,10 @@ def test_minmax_second_pass_on_a_thin_set():
         assert rec.cache_info()["loose_solves"] == 2
         np.testing.assert_array_equal(again.forces, res[elim].forces)
     np.testing.assert_allclose(res[True].reactions, res[False].reactions, rtol=0, atol=1e-3)
+    for spec in ("minmax:second_pass=false", "minmax:slack=0"):  # one stage; no looser slack
+        rec = Recruiter(spec, eliminate_reactions=False)
+        rec.solve(prob)
+        assert rec.cache_info()["loose_solves"] == 0, spec
     # at slack 1e-9 (no second solve) the failed pass is widened (×100) instead of R502
     rec = Recruiter("minmax:slack=1e-9", eliminate_reactions=True)
     tight = rec.solve(prob)

@@ -1155,7 +1155,8 @@ class Recruiter:
     def _solve_once(self, problem, w, t0, wkey, vkey, fallback: bool, eliminate: bool,
                     rel: float) -> tuple[RecruitmentResult, bool]:
         """One solve of every stage with the relative cap slack ``rel``; returns the result and
-        whether a two-stage answer is the certified exact optimum (its cap tightened)."""
+        False when a two-stage answer (polish on) is not the certified exact optimum (its cap
+        could not be tightened)."""
         crit = self.criterion
         elim = self._elimination(problem) if eliminate else None
         key = self._key(problem, elim)
@@ -1307,7 +1308,7 @@ class Recruiter:
                     xp, hp = self._polish(problem, c, x, values, c.w.value)
                     if hp is not None and self._polish_kept(c, problem, last, xp, values[-1], diags) is not None:
                         x, hi = xp, hp
-        certified = False
+        certified = True  # nothing to certify: one stage, or the polish is off
         if self.polish and len(values) == 2:
             if hi is None:  # polish failed (e.g. the cap's slack blurred the active set)
                 ub = 1.0 if getattr(crit, "upper_bound", False) else np.inf

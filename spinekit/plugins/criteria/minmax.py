@@ -33,7 +33,8 @@ class MinMaxCriterion(Criterion):
     """max wᵢ uᵢ, then Σ wᵢ uᵢ² at that maximum (second pass). Options: ``upper_bound``
     (f ≤ N), ``weight``, ``second_pass`` (true; false leaves the LP's arbitrary vertex),
     ``slack`` (relative slack of the second pass's cap on the maximum where its exact optimum
-    cannot be certified, dimensionless, 0–0.01; default 1e-5)."""
+    cannot be certified, dimensionless, 0–0.01; default 1e-5; at or below 1e-9, the exact
+    attempt's own slack, there is no second solve)."""
 
     name: ClassVar[str] = "minmax"
     description: ClassVar[str] = "minimise the largest activation (LP), unique by a quadratic second pass"
