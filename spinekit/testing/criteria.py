@@ -11,8 +11,9 @@ their package installed::
 third-party criteria installed from temporary distributions.)
 
 Checks: the declared class data (and that the compiled stages create only the declared
-cones, linear ones for ``lp``/``qp`` stages, no quadratic term in an ``lp`` stage); every option, set to another value, is stored under its own
-name (``get_params``), shows in ``spec()`` and changes equality and hash, and the spec string
+cones, linear ones for ``lp``/``qp`` stages, no quadratic term in an ``lp`` stage); every
+option, set to another value, is stored under its own name (``get_params``), shows in
+``spec()`` and changes equality and hash, and the spec string
 round-trips; the constructor only stores its options; DCP/DPP formulation; on random feasible
 problems the equilibrium residual is below 1e-6 N, bounds hold, the answer is no worse than any
 feasible point we can construct and not improved by feasible perturbations along the
