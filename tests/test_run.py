@@ -50,7 +50,13 @@ def test_criterion_and_options_are_recorded(tmp_path):
     out = tmp_path / "o"
     assert main(["run", SMALL, os.path.join(TASKS, "standing.xml"), "-o", str(out), "--solver", "rigid",
                  "--criterion", "polynomial:p=2", "-q"]) == 0
-    assert json.loads((out / "manifest.json").read_text())["criterion"] == "polynomial:p=2.0"
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["criterion"] == "polynomial:p=2.0"
+    # every option, defaults included: a result stays interpretable if a default changes
+    from spinekit.core import registry
+
+    assert man["criterion_options"] == {**registry.criterion("polynomial").get_params(), "p": 2.0}
+    assert man["solver_options"] == registry.solver("rigid").get_params()
 
 
 def test_unknown_criterion_lists_installed(tmp_path, capsys):

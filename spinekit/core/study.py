@@ -75,6 +75,9 @@ class StudyResult:
     settings: dict
     wall_time: float
     model_hash: str
+    #: every option of the criterion and the solver, defaults included (``get_params()``)
+    criterion_options: dict = field(default_factory=dict)
+    solver_options: dict = field(default_factory=dict)
 
     @property
     def converged(self) -> bool:
@@ -98,6 +101,8 @@ class StudyResult:
             "converged": self.converged,
             "criterion": self.criterion,
             "solver": self.solver,
+            "criterion_options": _jsonable(self.criterion_options),
+            "solver_options": _jsonable(self.solver_options),
             "frames": len(self.frames),
             "model": {"name": self.model.name, "source": self.model.source, "hash": self.model_hash},
             "task": {"name": self.task.name, "source": self.task.source,
@@ -274,7 +279,22 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
         if progress:
             progress(k + 1, len(times))
     return StudyResult(model, task, frames, crit.spec(), solv.spec(), settings, time.perf_counter() - t0,
-                       unscaled_hash)
+                       unscaled_hash, _params(crit), _params(solv))
+
+
+def _params(plugin) -> dict:
+    get = getattr(plugin, "get_params", None)
+    return dict(get()) if callable(get) else {}
+
+
+def _jsonable(options: Mapping) -> dict:
+    """Option values as JSON values (numbers, strings, booleans; anything else as its repr)."""
+    def value(v):
+        if isinstance(v, float) and not math.isfinite(v):
+            return repr(v)
+        return v if isinstance(v, (bool, int, float, str)) or v is None else repr(v)
+
+    return {str(k): value(v) for k, v in options.items()}
 
 
 # --------------------------------------------------------------------------- files
@@ -369,7 +389,8 @@ def write_failure(outdir: str, error: SpinekitError, *, criterion: str, solver: 
             name = getattr(x, "name", "") or os.path.splitext(os.path.basename(path))[0]
             return {"name": str(name), "source": path}
 
-        man = {"criterion": criterion, "solver": solver, "model": ref(model), "task": ref(task),
+        man = {"criterion": criterion, "solver": solver, "criterion_options": {}, "solver_options": {},
+               "model": ref(model), "task": ref(task),
                "settings": dict(settings or {}), "iterations": [], "max_residual": None, "wall_time_s": wall_time}
         if parameters:
             man["parameters"] = dict(parameters)
