@@ -236,6 +236,7 @@ BATCH_OUTPUTS = (("l4l5_compression_n", "peak L4L5 compression (N)"), ("l4l5_idp
 
 
 def _with_unit(name: str) -> str:
+    """Axis label of grid parameter ``name``: ``flexion (deg)``."""
     from spinekit.core.batch import param_spec
 
     spec = param_spec(name)
@@ -245,6 +246,21 @@ def _with_unit(name: str) -> str:
 def is_batch_folder(folder) -> bool:
     """Does ``folder`` hold a batch (``spinekit batch``: summary.csv and batch.json)?"""
     return all(os.path.exists(os.path.join(os.fspath(folder), f)) for f in ("summary.csv", "batch.json"))
+
+
+def batch_rows(folder) -> tuple[list[dict], list[str]]:
+    """The rows of a batch folder's summary.csv that did not fail, each also keyed by grid
+    parameter (``row["flexion"]`` = the ``flexion_deg`` cell; batch folders written before
+    2026-12-21 named the column after the parameter), and the grid parameters found."""
+    from spinekit.core.batch import summary_column
+
+    folder = os.fspath(folder)
+    rows = [r for r in _read_csv(os.path.join(folder, "summary.csv")) if r.get("status") != "failed"]
+    with open(os.path.join(folder, "batch.json"), encoding="utf-8") as fh:
+        params = json.load(fh).get("parameters", [])
+    column = {p: next((c for c in (summary_column(p), p) if rows and c in rows[0]), None) for p in params}
+    columns = [p for p in params if column[p] is not None]
+    return [{**r, **{p: r[column[p]] for p in columns}} for r in rows], columns
 
 
 def plot_batch(folder) -> list[str]:
@@ -257,9 +273,7 @@ def plot_batch(folder) -> list[str]:
 
     folder = os.fspath(folder)
     summary = os.path.join(folder, "summary.csv")
-    rows = [r for r in _read_csv(summary) if r.get("status") != "failed"]
-    with open(os.path.join(folder, "batch.json"), encoding="utf-8") as fh:
-        columns = [c for c in json.load(fh).get("parameters", []) if rows and c in rows[0]]
+    rows, columns = batch_rows(folder)
     outputs = [(c, lab) for c, lab in BATCH_OUTPUTS
                if any(np.isfinite(_num(r.get(c))) for r in rows)]
     if not outputs:

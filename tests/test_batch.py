@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -190,7 +191,7 @@ def test_serial_batch_writes_runs_and_summary(six):
     assert res.counts == {"ok": 6, "failed": 0, "skipped": 0} and res.ok
     rows = _read(res.summary)
     assert [r["run"] for r in rows] == [r.name for r in plan.runs]
-    assert list(rows[0]) == ["run", "status", "model", "task", "criterion", "solver", "flexion", "frames",
+    assert list(rows[0]) == ["run", "status", "model", "task", "criterion", "solver", "flexion_deg", "frames",
                              "l4l5_compression_n", "l4l5_idp_mpa", "l5s1_compression_n", "max_activity",
                              "converged", "max_residual", "warnings", "wall_time_s", "error"]
     for r in rows:
@@ -199,7 +200,7 @@ def test_serial_batch_writes_runs_and_summary(six):
         assert {"manifest.json", "joint_loads.csv", "muscles.csv"} <= set(os.listdir(folder))
         assert json.loads((folder / "manifest.json").read_text())["status"] == "ok"
     # flexion raises the L4L5 compression; the key outputs are those of the run's files
-    comp = {(r["flexion"], r["criterion"]): float(r["l4l5_compression_n"]) for r in rows}
+    comp = {(r["flexion_deg"], r["criterion"]): float(r["l4l5_compression_n"]) for r in rows}
     assert comp[("0", "polynomial")] < comp[("10", "polynomial")] < comp[("20", "polynomial")]
     out = batch.key_outputs(str(d / "serial" / rows[0]["run"]))
     assert f"{out['l4l5_compression_n']:.9g}" == rows[0]["l4l5_compression_n"]
@@ -275,7 +276,7 @@ def test_failures_are_recorded_and_do_not_stop_the_batch(tmp_path):
     plan = batch.plan(batch.study_from_args(MODEL, [task], ["flexion=0|30|60|20"]), solver="rigid")
     victim = [r.name for r in plan.runs if r.parameters["flexion"] == 30][0]
     res = batch.run_batch(plan, tmp_path / "out", executor="local:workers=1", fault="raise:flexion=30__")
-    rows = {r["flexion"]: r for r in _read(res.summary)}
+    rows = {r["flexion_deg"]: r for r in _read(res.summary)}
     assert [rows[k]["status"] for k in ("0", "30", "60", "20")] == ["ok", "failed", "failed", "ok"]
     assert rows["60"]["error"].count("T404") == 2 and "\n" not in rows["60"]["error"]
     assert rows["30"]["error"].startswith("U901: internal error: RuntimeError: fault injected")
@@ -288,7 +289,7 @@ def test_failures_are_recorded_and_do_not_stop_the_batch(tmp_path):
     assert json.loads((folder / "manifest.json").read_text())["status"] == "failed"
     # a re-run retries the failures only (the fault is gone: the run now succeeds)
     res2 = batch.run_batch(plan, tmp_path / "out", executor="local:workers=1", fault="")
-    rows2 = {r["flexion"]: r["status"] for r in _read(res2.summary)}
+    rows2 = {r["flexion_deg"]: r["status"] for r in _read(res2.summary)}
     assert rows2 == {"0": "skipped", "30": "ok", "60": "failed", "20": "skipped"}
 
 
@@ -314,7 +315,7 @@ def test_killed_batch_resumes_with_the_missing_runs_only(tmp_path):
     assert "3 ok, 0 failed, 3 skipped" in p.stdout
     rows = _read(out / "summary.csv")
     assert [r["status"] for r in rows] == ["skipped"] * 3 + ["ok"] * 3
-    assert [r["flexion"] for r in rows] == ["0", "5", "10", "15", "20", "25"]
+    assert [r["flexion_deg"] for r in rows] == ["0", "5", "10", "15", "20", "25"]
     assert not [e for e in os.listdir(out) if e.startswith(".tmp-")]
 
 
@@ -391,7 +392,7 @@ def test_cli_study_file_dry_run_and_usage(tmp_path, capsys):
     assert main(["batch", study, "-o", str(tmp_path / "o2"), "--scheduler", "tcp://127.0.0.1:1"]) == 1
     assert ": Y410: --scheduler needs --executor dask" in capsys.readouterr().err
     assert main(["batch", MODEL, task, "-o", str(tmp_path / "o3"), "--grid", "flexion=0:10"]) == 1
-    assert "--grid:0: Y401: parameter 'flexion': range '0:10' must be start:stop:step" in capsys.readouterr().err
+    assert "--grid:1: Y401: parameter 'flexion': range '0:10' must be start:stop:step" in capsys.readouterr().err
 
 
 def test_cli_failed_run_exit_code_and_progress_bar(tmp_path, capsys):
@@ -421,6 +422,10 @@ def test_docs_study_example_plans(tmp_path):
     assert plan.warnings == []  # the model has a reference subject: the subject parameters apply
     assert len({r.task.subject_mass for r in plan.runs}) == 2
     assert plan.columns == ["flexion", "subject-mass", "subject-height", "stiffness-scale"]
+    # summary.csv names each parameter column with its unit, like the output columns
+    header = batch.summary_header([*plan.columns, "hand-load-x", "criterion.p"])
+    assert header[6:12] == ["flexion_deg", "subject_mass_kg", "subject_height_m", "stiffness_scale",
+                            "hand_load_x_m", "criterion.p"]
 
 
 def test_every_code_is_documented():
@@ -483,7 +488,7 @@ def test_warnings_are_in_the_summary_and_the_log(tmp_path, capsys):
     assert main(["batch", MODEL, task, "-o", out, "--solver", "rigid", "--workers", "1", "--quiet",
                  "--grid", "hand-load-mass=5|200"]) == 0
     err = capsys.readouterr().err
-    rows = {r["hand-load-mass"]: r for r in _read(os.path.join(out, "summary.csv"))}
+    rows = {r["hand_load_mass_kg"]: r for r in _read(os.path.join(out, "summary.csv"))}
     # T409: lumbar_small has no reference subject to scale to the task's
     assert rows["5"]["warnings"] == "T409×1" and rows["200"]["warnings"] == "R506×1 T409×1"
     assert rows["200"]["converged"] == "true" and float(rows["200"]["max_residual"]) < 1e-6
@@ -546,7 +551,7 @@ def test_every_input_problem_at_once_with_lines(tmp_path, capsys):
     assert main(["batch", MODEL, task, "-o", str(tmp_path / "o"), "--grid", "flexion=0:60", "--grid",
                  "criterion=foo", "--grid", "hand-load-mass=5", "--workers", "0", "--dry-run"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert [ln.split(": ")[0] for ln in err] == ["--grid:0", "--grid:0", "--grid:0", "--workers:0"]
+    assert [ln.split(": ")[0] for ln in err] == ["--grid:1", "--grid:2", "--grid:3", "--workers:0"]
     assert [ln.split(": ")[1] for ln in err] == ["Y401", "P701", "Y404", "Y410"]
     study = _study(tmp_path / "s.xml", """<grid>
   <parameter name="hand-load-mass" values="5|10"/>
@@ -560,7 +565,7 @@ def test_every_input_problem_at_once_with_lines(tmp_path, capsys):
         f"{study}:4: Y404: task 'tiny' has no <hand-load>: give hand-load-mass, hand-load-x and hand-load-y "
         "(m) to add one",
         f"{study}:5: P701: unknown criterion 'bogus'; installed: " + err[2].split("installed: ")[1],
-        "--grid:0: P701: unknown solver 'nosuch'; installed: " + err[3].split("installed: ")[1]]
+        "--grid:1: P701: unknown solver 'nosuch'; installed: " + err[3].split("installed: ")[1]]
     # a hand-load value left out for its own error does not also give Y404
     assert main(["batch", MODEL, task, "-o", str(tmp_path / "o"), "--grid", "hand-load-mass=5",
                  "--grid", "hand-load-x=9", "--grid", "hand-load-y=0.3", "--dry-run"]) == 1
@@ -573,6 +578,16 @@ def test_plot_of_a_batch_folder(six, capsys):
     cap = capsys.readouterr()
     assert cap.out.strip() == str(d / "serial" / "batch_summary.png")
     assert os.path.getsize(d / "serial" / "batch_summary.png") > 1000 and "is a batch folder" in cap.err
+    from spinekit.plot import batch_rows
+
+    rows, columns = batch_rows(d / "serial")
+    assert columns == ["flexion"] and sorted({r["flexion"] for r in rows}) == ["0", "10", "20"]
+    # a folder written before the parameter columns carried their units
+    old = d / "old"
+    shutil.copytree(d / "serial", old)
+    text = (old / "summary.csv").read_text()
+    (old / "summary.csv").write_text(text.replace(",flexion_deg,", ",flexion,", 1))
+    assert batch_rows(old)[1] == ["flexion"] and main(["plot", str(old)]) == 0
 
 
 def test_progress_bar_counts_match_its_position(tmp_path, capsys):
@@ -723,9 +738,9 @@ def test_option_problems_are_all_reported_where_they_were_given(tmp_path, capsys
     assert main(["batch", MODEL, task, "-o", out, "--grid", "solver.max_iteration=3", "--solver", "fdk:tol=1",
                  "--dry-run"]) == 1
     err = capsys.readouterr().err.splitlines()
-    assert any(ln.startswith("--grid:0: P703") and "'max_iteration'" in ln for ln in err)
+    assert any(ln.startswith("--grid:1: P703") and "'max_iteration'" in ln for ln in err)
     assert any(ln.startswith("--solver:0: P703") and "'tol'" in ln for ln in err)
-    assert not any(ln.startswith("--grid:0") and "'tol'" in ln for ln in err)
+    assert not any(ln.startswith("--grid:1") and "'tol'" in ln for ln in err)
     assert main(["batch", MODEL, task, "-o", out, "--solver", "rigid:stiffness_scale=2", "--grid",
                  "stiffness-scale=1", "--dry-run"]) == 1
     assert "Y403" in capsys.readouterr().err

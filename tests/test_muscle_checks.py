@@ -295,4 +295,4 @@ def test_batch_checks_the_weight_against_each_model_before_running(tmp_path, cap
                "--grid", "criterion=polynomial|quadratic:weight=volume"])
     err = capsys.readouterr().err
     assert rc == 1 and not out.exists()
-    assert "--grid:0: P703: model 'lumbar_small' (lumbar_small.xml): criterion 'quadratic': weight=volume" in err
+    assert "--grid:1: P703: model 'lumbar_small' (lumbar_small.xml): criterion 'quadratic': weight=volume" in err

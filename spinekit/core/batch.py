@@ -275,7 +275,8 @@ def _check_names(factors: Sequence[Factor], col: Collector) -> None:
         for n in f.names:
             if n in seen:
                 first = seen[n]
-                where = f"line {first.line}" if first.line else (first.source or "the study")
+                where = (f"{first.source}:{first.line}" if first.source and first.line else
+                         f"line {first.line}" if first.line else (first.source or "the study"))
                 col.add(f.line, "Y403", f"parameter '{n}' is given twice (first at {where})")
             seen.setdefault(n, f)
     for a, b in _CONFLICTS:
@@ -314,15 +315,16 @@ def _factor(items: Sequence[tuple[str, str, int]], col: Collector, line: int) ->
     return Factor(tuple(names), tuple(zip(*lists)), line)
 
 
-def parse_grid_arg(text: str, source: str = "--grid") -> Factor:
+def parse_grid_arg(text: str, source: str = "--grid", line: int = 0) -> Factor:
     """``NAME=VALUES`` (a command-line ``--grid`` item) → Factor; ``A+B=v1|v2,w1|w2`` is not
-    supported: zips are written in study files."""
+    supported: zips are written in study files. ``line``: which ``--grid`` it is (1 = the
+    first), the line number of its problems (``--grid:2: Y401: …``)."""
     col = Collector(source)
     name, eq, values = str(text).partition("=")
     if not eq or not name.strip():
-        col.add(0, "Y401", f"--grid '{text}': write NAME=VALUES, e.g. flexion=0:60:10")
+        col.add(line, "Y401", f"--grid '{text}': write NAME=VALUES, e.g. flexion=0:60:10")
         col.raise_if_errors()
-    f = _factor([(name.strip(), values, 0)], col, 0)
+    f = _factor([(name.strip(), values, line)], col, line)
     col.raise_if_errors()
     return replace(f, source=source)  # type: ignore[type-var]
 
@@ -331,9 +333,9 @@ def grid_factors(grid: Sequence[str], source: str = "--grid") -> tuple[list[Fact
     """`parse_grid_arg` of every item: (the good factors, the problems of the others, the
     parameter names of the others)."""
     factors, diags, failed = [], [], set()
-    for g in grid:
+    for i, g in enumerate(grid, 1):
         try:
-            factors.append(parse_grid_arg(g, source))
+            factors.append(parse_grid_arg(g, source, i))
         except SpinekitError as exc:
             diags += exc.diagnostics
             failed.add(str(g).partition("=")[0].strip())
@@ -961,8 +963,20 @@ def run_status(folder: str) -> tuple[str, dict]:
     return str(man.get("status", "missing")) if isinstance(man, dict) else "missing", man if isinstance(man, dict) else {}
 
 
+def summary_column(name: str) -> str:
+    """The summary.csv column of grid parameter ``name``: snake case with its unit, like the
+    output columns (``flexion`` → ``flexion_deg``, ``hand-load-mass`` → ``hand_load_mass_kg``,
+    ``stiffness-scale`` → ``stiffness_scale``); a plugin option (``criterion.p``) as given."""
+    spec = PARAMETERS.get(name)
+    if spec is None:
+        return name
+    base = name.replace("-", "_")
+    return f"{base}_{spec.unit}" if spec.unit else base
+
+
 def summary_header(columns: Sequence[str]) -> list[str]:
-    return ["run", "status", "model", "task", "criterion", "solver", *columns, *OUTPUT_COLUMNS, "wall_time_s", "error"]
+    return ["run", "status", "model", "task", "criterion", "solver", *map(summary_column, columns),
+            *OUTPUT_COLUMNS, "wall_time_s", "error"]
 
 
 def _cell(v: Any) -> Any:
