@@ -88,6 +88,25 @@ def test_study_file_problems_have_lines_and_codes(tmp_path):
     assert any(m.startswith(f"{path}:8: Y405:") for m in msgs)
 
 
+def test_a_zip_may_repeat_values_but_not_combinations(tmp_path):
+    """Zipped lists are read row by row: (30°, 60 kg), (20°, 80 kg), (20°, 60 kg) are three
+    distinct runs although 20 and 60 each appear twice; a repeated row is Y401."""
+    task = _task(tmp_path / "t.xml")
+    ok = _study(tmp_path / "ok.xml", """<grid>
+  <zip><parameter name="flexion" values="30|20|20"/><parameter name="subject-mass" values="60|80|60"/></zip>
+</grid>""", tasks=[task])
+    study = batch.load_study(ok)
+    assert study.factors[0].rows == ((30, 60), (20, 80), (20, 60)) and study.size == 3
+    bad = _study(tmp_path / "bad.xml", """<grid>
+  <zip><parameter name="flexion" values="30|20|30"/><parameter name="subject-mass" values="60|80|60"/></zip>
+</grid>""", tasks=[task])
+    with pytest.raises(SpinekitError) as e:
+        batch.load_study(bad)
+    assert [str(d) for d in e.value.diagnostics] == [
+        f"{bad}:4: Y401: zipped parameters flexion, subject-mass: the combination flexion=30, "
+        "subject-mass=60 is listed twice"]
+
+
 def test_study_schema_and_files(tmp_path):
     bad = _study(tmp_path / "bad.xml", '<grid><parameter name="flexion" value="0"/></grid>', tasks=["t.xml"])
     with pytest.raises(SpinekitError) as e:
@@ -785,3 +804,31 @@ def test_sigterm_ends_a_batch_like_ctrl_c(tmp_path):
     rows = _read(out / "summary.csv")
     done = sorted(e for e in os.listdir(out) if os.path.isdir(out / e) and not e.startswith("."))
     assert sorted(r["run"] for r in rows if r["status"] == "ok") == done and len(rows) >= 2
+
+
+def test_sigterm_with_runs_in_flight_keeps_every_finished_run(tmp_path):
+    """Two workers, several runs per chunk: SIGTERM while chunks are in flight; the summary
+    still lists every run whose folder is complete (finished in a chunk not yet handed back)."""
+    import signal
+    import time
+
+    task = _task(tmp_path / "t.xml")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "spinekit", "batch", MODEL, task, "-o", str(out), "--solver", "rigid",
+           "--grid", "flexion=0:39:1", "--workers", "2", "--quiet"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def finished():
+        return sorted(e for e in os.listdir(out) if os.path.isdir(out / e) and not e.startswith(".")) \
+            if out.exists() else []
+
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None and len(finished()) < 3:
+        time.sleep(0.02)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    if p.returncode == 0:
+        pytest.skip("the batch finished before the signal")
+    assert p.returncode == 143 and "Traceback" not in err, err
+    rows = _read(out / "summary.csv")
+    assert sorted(r["run"] for r in rows if r["status"] == "ok") == finished() and len(rows) >= 3

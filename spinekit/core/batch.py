@@ -30,6 +30,7 @@ at import time (executor worker initialisers import it before numpy loads).
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import difflib
 import glob
@@ -160,10 +161,11 @@ def _parse_range(item: str) -> list[float] | str:
     return [_clean_number(start + i * step) for i in range(n)]
 
 
-def parse_values(text: str, name: str, col: Collector, line: int = 0) -> tuple:
+def parse_values(text: str, name: str, col: Collector, line: int = 0, unique: bool = True) -> tuple:
     """A value list ``a|b|start:stop:step`` of parameter ``name`` → tuple of values (floats for
-    numeric parameters, strings otherwise). Problems are added to ``col`` (Y401 syntax, Y406 too
-    many values, Y407 out of range); returns () after a problem."""
+    numeric parameters, strings otherwise). Problems are added to ``col`` (Y401 syntax or, with
+    ``unique``, a value listed twice; Y406 too many values, Y407 out of range); returns () after
+    a problem. A zip's lists may repeat values (its rows must differ: `_factor`)."""
     spec = param_spec(name)
     items = [s.strip() for s in str(text).split("|")]
     if not items or any(not s for s in items):
@@ -201,7 +203,7 @@ def parse_values(text: str, name: str, col: Collector, line: int = 0) -> tuple:
         col.add(line, "Y406", f"parameter '{name}' has {len(values)} values; the limit is {MAX_RUNS}")
         return ()
     seen = set()
-    for v in values:
+    for v in values if unique else ():
         key = format_value(v)
         if key in seen:
             col.add(line, "Y401", f"parameter '{name}': value {key} is listed twice")
@@ -300,7 +302,7 @@ def _factor(items: Sequence[tuple[str, str, int]], col: Collector, line: int) ->
             _unknown(name, col, ln)
             ok = False
             continue
-        vals = parse_values(text, name, col, ln)
+        vals = parse_values(text, name, col, ln, unique=len(items) == 1)
         if not vals:
             ok = False
         names.append(name)
@@ -312,7 +314,16 @@ def _factor(items: Sequence[tuple[str, str, int]], col: Collector, line: int) ->
         col.add(line, "Y405", "zipped parameters need value lists of equal length; got "
                 + ", ".join(f"{n}: {len(v)}" for n, v in zip(names, lists)))
         return None
-    return Factor(tuple(names), tuple(zip(*lists)), line)
+    rows = tuple(zip(*lists))
+    seen = set()
+    for row in rows:
+        key = tuple(format_value(v) for v in row)
+        if key in seen:
+            col.add(line, "Y401", "zipped parameters " + ", ".join(names) + ": the combination "
+                    + ", ".join(f"{n}={k}" for n, k in zip(names, key)) + " is listed twice")
+            return None
+        seen.add(key)
+    return Factor(tuple(names), rows, line)
 
 
 def parse_grid_arg(text: str, source: str = "--grid", line: int = 0) -> Factor:
@@ -1196,7 +1207,14 @@ def run_batch(plan_: Plan, outdir, *, executor: Any = "local", force: bool = Fal
                 from spinekit.core.registry import plugin_failure
 
                 raise plugin_failure(ex, "__enter__() (starting its workers)", exc, "--executor") from None
-        rows = _run_started(plan_, outdir, ex, force, chunk_size, on_run, on_start, fault, summary)
+        def stop() -> None:
+            """Stop the workers now (an executor the batch started itself)."""
+            nonlocal owned
+            if ex is not None and owned:
+                getattr(ex, "terminate", ex.close)()
+                owned = False
+
+        rows = _run_started(plan_, outdir, ex, force, chunk_size, on_run, on_start, fault, summary, stop)
     except BaseException:
         if ex is not None and owned:
             getattr(ex, "terminate", ex.close)()
@@ -1218,10 +1236,50 @@ def _done_row(run: Run, folder: str, status: str, man: dict, label: str) -> dict
     return row
 
 
+def _finished_row(run: Run, outdir: str, started: float) -> dict | None:
+    """The summary row of ``run`` if this batch finished it (its manifest written since
+    ``started``, time.time() s) but no worker reported it (interrupted, or its worker died):
+    done (`DONE`) or failed with the manifest's errors; None otherwise."""
+    folder = os.path.join(outdir, run.name)
+    status, man = run_status(folder)
+    try:
+        mine = os.path.getmtime(os.path.join(folder, "manifest.json")) >= started
+    except OSError:
+        return None
+    if not mine:
+        return None
+    if status in DONE:
+        return _done_row(run, folder, status, man, status)
+    if status == "failed":
+        return {"index": run.index, "run": run.name, "status": "failed",
+                "error": _one_line(" | ".join(map(str, man.get("diagnostics") or ()))),
+                "wall_time_s": man.get("wall_time_s", "")}
+    return None
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT and SIGTERM ignored inside the block (the main thread only; elsewhere a no-op)."""
+    import signal
+
+    names = [n for n in ("SIGINT", "SIGTERM") if hasattr(signal, n)]
+    try:
+        old = {n: signal.signal(getattr(signal, n), signal.SIG_IGN) for n in names}
+    except ValueError:  # not the main thread
+        old = {}
+    try:
+        yield
+    finally:
+        for n, h in old.items():
+            if h is not None:  # None: a handler not installed from Python, nothing to restore
+                signal.signal(getattr(signal, n), h)
+
+
 def _run_started(plan_: Plan, outdir: str, ex, force: bool, chunk_size: int | None, on_run, on_start, fault: str,
-                 summary: str) -> dict[int, dict]:
+                 summary: str, stop=None) -> dict[int, dict]:
     """`run_batch` once its executor ``ex`` is started (None: nothing to run): lock OUT, write
-    batch.json, skip the finished runs, run the others, keep summary.csv up to date."""
+    batch.json, skip the finished runs, run the others, keep summary.csv up to date. ``stop()``
+    stops the workers when the batch is interrupted, before the last summary is written."""
     try:
         os.makedirs(outdir, exist_ok=True)
     except OSError as exc:
@@ -1293,7 +1351,16 @@ def _run_started(plan_: Plan, outdir: str, ex, force: bool, chunk_size: int | No
                         for got in answers:
                             record(got)
             except (KeyboardInterrupt, SystemExit, SpinekitError):
-                flush(final=True)
+                with _signals_held():  # a second Ctrl-C or SIGTERM must not lose the summary
+                    if stop is not None:
+                        stop()  # no run finishes after the summary is written
+                    # runs a worker finished in a chunk it had not handed back yet
+                    for r in todo:
+                        row = None if r.index in rows else _finished_row(r, outdir, started)
+                        if row is not None:
+                            rows[row["index"]] = row
+                            counts[row["status"]] = counts.get(row["status"], 0) + 1
+                    flush(final=True)
                 raise
             except Exception as exc:  # noqa: BLE001 - a worker died: record, end the batch
                 from spinekit.core.registry import get_registry
@@ -1304,18 +1371,9 @@ def _run_started(plan_: Plan, outdir: str, ex, force: bool, chunk_size: int | No
                     if r.index in rows:
                         continue
                     # a run may have finished before its worker died without being reported
-                    folder = os.path.join(outdir, r.name)
-                    status, man = run_status(folder)
-                    try:
-                        mine = os.path.getmtime(os.path.join(folder, "manifest.json")) >= started
-                    except OSError:
-                        mine = False
-                    if status in DONE and mine:
-                        row = _done_row(r, folder, status, man, status)
-                    else:
-                        row = {"index": r.index, "run": r.name, "status": "failed",
-                               "error": f"not run: {msg}", "wall_time_s": ""}
-                    lost.append(row)
+                    row = _finished_row(r, outdir, started)
+                    lost.append(row or {"index": r.index, "run": r.name, "status": "failed",
+                                        "error": f"not run: {msg}", "wall_time_s": ""})
                 record(lost)
         flush(final=True)
     return rows
