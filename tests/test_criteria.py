@@ -685,9 +685,9 @@ def test_minmax_second_pass_on_a_thin_set():
     maximum; at the cap slack 1e-9 Clarabel fails outright on the second pass with the reactions
     eliminated (R502 before the cap was widened on failure) and, where it answers, the answer
     depends on the formulation by 6 N in the reactions, above FDK's 0.5 N tolerance; the exact
-    optimum cannot be certified. The default solves the second pass again at slack 1e-5: first
-    pass equal to HiGHS's simplex, the maximum within that slack of it, and the same reactions
-    with or without elimination to 1e-3 N."""
+    optimum cannot be certified. The default solves the second pass again at its slack (1e-3):
+    first pass equal to HiGHS's simplex, the maximum within that slack of it, and the same
+    reactions with or without elimination to 1e-3 N."""
     prob = saved_problem("minmax_thin_second_pass.npz")
     ref = lp_reference(prob, upper=False)
     res = {}
@@ -697,7 +697,9 @@ def test_minmax_second_pass_on_a_thin_set():
         assert rec.cache_info()["loose_solves"] == 1
         assert res[elim].max_residual <= 1e-6
         assert res[elim].objective[0] == pytest.approx(ref, rel=1e-8)
-        assert ref <= res[elim].activations.max() <= ref * (1 + 1.1e-5)
+        slack = rec.criterion.slack
+        assert slack == 1e-3  # the default
+        assert ref <= res[elim].activations.max() <= ref * (1 + 1.1 * slack)
         again = rec.solve(prob)  # the structure stays at the loose slack: the same answer
         assert rec.cache_info()["loose_solves"] == 2
         np.testing.assert_array_equal(again.forces, res[elim].forces)

@@ -13,11 +13,15 @@ Where that exact optimum cannot be certified — on the thoracolumbar models, sh
 for an interior point to resolve: Clarabel fails or stops inaccurate, or its answers scatter by
 ~1 % in the reactions from one posture to the next, and FDK iterations on them stall for
 minutes — the second pass is solved again with the cap's relative slack ``slack`` (default
-1e-5: 1000 × Clarabel's feasibility tolerance, so the set is wide enough to resolve), and so
-are the later frames and FDK iterations of the run (the Recruiter keeps the structure at that
-slack until ``reset_warm_starts()``, which every run calls first). That
-answer depends on the slack: on such frames the spinal loads change by up to ~2 % between
-1e-6 and 1e-5 (docs/plugins.md, "minmax on a model short of strength"). With the frame solver's ``cvxpy_solver=HIGHS``
+1e-3: the largest activation at most 0.1 % above the optimum), and so are the later frames and
+FDK iterations of the run (the Recruiter keeps the structure at that slack until
+``reset_warm_starts()``, which every run calls first). The tie-break on a thin set is
+ill-conditioned — in a frame of the ribcage model a cap looser by 1e-5 moved activations by up
+to 3.8 % — and FDK iterating on such answers stalls: with slack 1e-5 the shipped flexion sweep's
+minmax runs with ribcage took 2–689 s and one ended F601 after 36 min; with 1e-3 they take
+2–381 s and all converge. The answer depends on the slack: spinal loads change by up to ~2 %
+between 1e-6 and 1e-3 where the same equilibrium is found (docs/plugins.md, "minmax on a model
+short of strength"). With the frame solver's ``cvxpy_solver=HIGHS``
 (``--solver fdk:cvxpy_solver=HIGHS``) the LP pass runs on HiGHS and the QP pass on Clarabel (HiGHS's QP solver fails on some second passes); results report
 ``HIGHS+CLARABEL``.
 """
@@ -33,7 +37,7 @@ class MinMaxCriterion(Criterion):
     """max wᵢ uᵢ, then Σ wᵢ uᵢ² at that maximum (second pass). Options: ``upper_bound``
     (f ≤ N), ``weight``, ``second_pass`` (true; false leaves the LP's arbitrary vertex),
     ``slack`` (relative slack of the second pass's cap on the maximum where its exact optimum
-    cannot be certified, dimensionless, 0–0.01; default 1e-5; at or below 1e-9, the exact
+    cannot be certified, dimensionless, 0–0.01; default 1e-3; at or below 1e-9, the exact
     attempt's own slack, there is no second solve)."""
 
     name: ClassVar[str] = "minmax"
@@ -44,7 +48,7 @@ class MinMaxCriterion(Criterion):
     solvers: ClassVar[tuple[str, ...]] = ("CLARABEL", "HIGHS", "MOSEK")
 
     def __init__(self, upper_bound: bool = False, weight: str = "none", second_pass: bool = True,
-                 slack: float = 1e-5):
+                 slack: float = 1e-3):
         self.upper_bound = upper_bound
         self.weight = weight
         self.second_pass = second_pass
