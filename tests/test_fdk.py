@@ -674,3 +674,25 @@ def test_fdk_partitioned_search_brackets_the_sign_change_and_releases():
     # out of budget after the first reduced solve: the stalled run comes back, marked searched
     run = solver._partitioned(None, None, None, meas, cfg, None, stalled(0))
     assert not run.converged and run.partition == {"held": ["a.rz"], "s": None} and run.recruitments == 1
+
+
+def test_fdk_re_evaluates_when_minmax_switches_to_its_slack():
+    """minmax answers a structure exactly while it can certify the exact second pass, then
+    switches to its slack for the rest of the run (`Recruiter.switches`): the same posture gets
+    another answer from then on. On the model without ribcage holding 20 kg far (60 kg /
+    1.60 m, flexion 0°, stiffness × 0.5) the switch comes at the fifth recruitment; judged
+    against the residual of the exact answers, no step reduced it any more (F601 after 4
+    iterations, 82 × tol left). The iteration re-evaluates its iterate after a switch and
+    converges, without restarts."""
+    from spinekit.core.batch import apply_parameters
+    from spinekit.core.task import load_task
+
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", "thoracolumbar_noribcage.xml"))
+    task = apply_parameters(load_task(os.path.join(ROOT, "models", "tasks", "hold20_far.xml")),
+                            {"flexion": 0, "subject-mass": 60, "subject-height": 1.6}, model)
+    solver = FDKSolver(restart=False, partition=False)
+    res = run_study(model, task, solver=solver, criterion="minmax",
+                    settings={"stiffness_scale": 0.5, "on_nonconvergence": "warn"})
+    rec = next(iter(solver.__dict__["_recruiters"].values()))
+    assert rec.switches >= 1 and rec.cache_info()["loose_solves"] > 0
+    assert res.frames[0].converged

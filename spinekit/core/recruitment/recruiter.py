@@ -310,6 +310,9 @@ class Recruiter(ActiveSet):
         self.memo_hits = 0      #: solves of exactly the previous problem (answer re-used)
         self.elimination_fallbacks = 0  #: eliminated solves that failed and were re-solved without
         self.loose_solves = 0   #: lexicographic solves repeated at ``lexicographic_fallback``
+        #: structures switched to ``lexicographic_fallback``: from a switch on, the same problem
+        #: gets another answer than before it (an FDK iteration re-evaluates its iterate)
+        self.switches = 0
 
     def __getstate__(self) -> dict:
         """Pickling (e.g. a solver sent to Dask workers) drops the compiled problems; they are
@@ -649,6 +652,7 @@ class Recruiter(ActiveSet):
             # this structure stays at the loose slack until reset_warm_starts(): an FDK iteration
             # must not switch between the two answers from one posture to the next
             self._loose.add(skey)
+            self.switches += 1
         self.loose_solves += 1
         return self._solve_once(problem, w, t0, wkey, vkey, fallback, eliminate, float(loose))[0]
 

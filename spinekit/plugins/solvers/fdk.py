@@ -723,7 +723,21 @@ class FDKSolver(RigidSolver):
         newton = since_fd = 0
         norms = [np.sqrt(ev.merit(tol))]
         steps_seen = []
+        all_modes = list(modes)
+        rec = self.recruiter(criterion) if criterion is not None else None
+        seen = getattr(rec, "switches", 0)
         while ev.score(tol) > 1.0 and meas.k:
+            if getattr(rec, "switches", 0) != seen:
+                # a recruitment structure switched to its criterion's lexicographic fallback
+                # (minmax's slack): the iterate's residual under the new answers, and the
+                # progress measured afresh from it
+                seen = rec.switches
+                ev = self.evaluate(model, frame, criterion, meas, ev.m, prev_state)
+                state["its"] += 1
+                history.append(ev.score(tol))
+                norms, steps_seen, modes, since_fd = [np.sqrt(ev.merit(tol))], [], list(all_modes), 0
+                if ev.score(tol) <= 1.0:
+                    break
             if newton >= cfg.max_iterations:
                 break
             newton += 1
@@ -733,6 +747,9 @@ class FDKSolver(RigidSolver):
                 if best is not None:
                     break
                 modes.pop(0)
+            if best is None and getattr(rec, "switches", 0) != seen:
+                modes = list(all_modes)
+                continue  # the trials were judged against an answer that has changed since
             if best is None:
                 reason = "no step along the Newton directions reduced the residual"
                 break
