@@ -107,6 +107,21 @@ def test_a_zip_may_repeat_values_but_not_combinations(tmp_path):
         "subject-mass=60 is listed twice"]
 
 
+def test_a_parameter_given_twice_names_where_it_was_first(tmp_path):
+    task = _task(tmp_path / "t.xml")
+    with pytest.raises(SpinekitError) as e:
+        batch.study_from_args(MODEL, [task], ["flexion=5", "flexion=6"])
+    assert [str(d) for d in e.value.diagnostics] == [
+        "--grid:2: Y403: parameter 'flexion' is given twice (first at --grid:1)"]
+    study = batch.load_study(_study(tmp_path / "s.xml", '<grid><parameter name="flexion" values="0|10"/></grid>',
+                                    tasks=[task]))
+    with pytest.raises(SpinekitError) as e:
+        study.with_factors(batch.parse_grid_args(["flexion=5"]))
+    (d,) = e.value.diagnostics
+    assert str(d).startswith("--grid:1: Y403: parameter 'flexion' is given twice (first at ") and \
+        str(d).endswith(f"{study.source}:{study.factors[0].line})")
+
+
 def test_study_schema_and_files(tmp_path):
     bad = _study(tmp_path / "bad.xml", '<grid><parameter name="flexion" value="0"/></grid>', tasks=["t.xml"])
     with pytest.raises(SpinekitError) as e:
@@ -727,6 +742,45 @@ def test_batch_never_writes_into_a_folder_it_did_not_write(tmp_path, capsys, mon
     assert "not a spinekit batch plan" in exc.value.diagnostics[0].message
 
 
+def test_a_run_with_other_options_is_run_again(tmp_path, capsys):
+    """A folder whose manifest records other criterion options than the plan's (a default
+    changed since it ran, e.g. minmax's slack) is not skipped: --dry-run says so and the batch
+    runs it again; the other runs are skipped."""
+    task = _task(tmp_path / "t.xml")
+    out = tmp_path / "out"
+    args = ["batch", MODEL, task, "-o", str(out), "--solver", "rigid", "--workers", "1", "--quiet",
+            "--grid", "criterion=polynomial|minmax"]
+    assert main(args) == 0
+    plan = batch.plan(batch.study_from_args(MODEL, [task], ["criterion=polynomial|minmax"]), solver="rigid")
+    mm = next(r for r in plan.runs if r.criterion == "minmax")
+    assert dict(mm.criterion_options)["slack"] == 1e-3 and dict(mm.solver_options)
+    man_path = out / mm.name / "manifest.json"
+    man = json.loads(man_path.read_text())
+    assert man["criterion_options"] == dict(mm.criterion_options)
+    man["criterion_options"]["slack"] = 1e-5  # as run before the default changed
+    man_path.write_text(json.dumps(man))
+    capsys.readouterr()
+    assert main(args + ["--dry-run"]) == 0
+    cap = capsys.readouterr()
+    listed = dict(ln.split("\t") for ln in cap.out.strip().splitlines())
+    assert listed[mm.name] == "done with other options: criterion slack 1e-05 → 0.001 (to run again)"
+    assert sorted(listed.values()).count("done") == 1
+    assert "1 finished run(s) in" in cap.err and "(criterion slack 1e-05 → 0.001): they would run again" in cap.err
+    assert main(args) == 0
+    cap = capsys.readouterr()
+    assert "1 ok, 0 failed, 1 skipped" in cap.out and "running them again" in cap.err
+    assert json.loads(man_path.read_text())["criterion_options"]["slack"] == 1e-3
+    # a manifest without the options (an older version's) is not taken for the current options
+    man = json.loads(man_path.read_text())
+    del man["criterion_options"]
+    man_path.write_text(json.dumps(man))
+    assert batch.folder_status(mm, out)[0] == "stale"
+    assert batch.option_changes(mm, man) == ["criterion options not recorded"]
+    # an option the recorded run did not have yet (a plugin's new option) changes nothing
+    man["criterion_options"] = {k: v for k, v in mm.criterion_options if k != "slack"}
+    assert batch.option_changes(mm, man) == []
+
+
 def test_a_dead_worker_leaves_an_honest_summary(tmp_path):
     """A pool worker dies (os._exit in the worker after 2 runs): the runs whose folders are
     complete are in the summary as ok, the others failed with 'not run: executor … failed'."""
@@ -746,6 +800,25 @@ def test_a_dead_worker_leaves_an_honest_summary(tmp_path):
     rows = _read(out / "summary.csv")
     fresh = [r for r in rows if r["status"] == "ok"]
     assert len(fresh) < len(plan.runs) and res.counts["ok"] == len(fresh)
+
+
+def test_a_failed_run_keeps_its_error_when_its_worker_dies(tmp_path):
+    """A chunk of two runs: the first fails (U901, fault injected), then the worker dies in the
+    second before handing the chunk back. The failed run is listed with its own error (as a
+    reported failure is: no 'RUN:0:' prefix), not as 'not run'."""
+    task = _task(tmp_path / "t.xml")
+    # two runs, one chunk: one worker gets both (the other stays idle), so nothing races
+    plan = batch.plan(batch.study_from_args(MODEL, [task], ["flexion=0|5"]), solver="rigid")
+    out = tmp_path / "out"
+    victim = plan.runs[0].name
+    batch.run_batch(plan, out, executor="local:workers=2", chunk_size=2, fault="raise:flexion=0_;kill-after:1")
+    rows = {r["run"]: r for r in _read(out / "summary.csv")}
+    assert batch.run_status(str(out / victim))[0] == "failed"
+    assert rows[victim]["status"] == "failed"
+    assert rows[victim]["error"].startswith("U901: internal error: RuntimeError: fault injected"), rows[victim]
+    others = [r for name, r in rows.items() if name != victim]
+    assert others and all(r["error"].startswith("not run: executor 'local'") for r in others
+                          if r["status"] == "failed")
 
 
 def test_option_problems_are_all_reported_where_they_were_given(tmp_path, capsys):

@@ -69,7 +69,6 @@ def _executor(args):
 
 
 def run(args) -> int:
-    import os
     import sys
 
     from spinekit.core import batch
@@ -108,11 +107,23 @@ def run(args) -> int:
         executor.workers = batch.default_workers(len(batch.pending_runs(plan, args.output, args.force)))
     for w in plan.warnings:
         print(str(w), file=sys.stderr)
+    labels = {"ok": "done", "not-converged": "done (not-converged)", "failed": "failed (to retry)"}
+    stale = []
+    for r in plan.runs:
+        status, man = batch.folder_status(r, args.output)
+        label = labels.get(status, "to run")
+        if status == "stale":
+            changes = batch.option_changes(r, man)
+            stale.append(changes)
+            label = f"done with other options: {'; '.join(changes)} (to run again)"
+        if args.dry_run:
+            print(f"{r.name}\t{'to run' if args.force else label}")
+    if stale and not args.force:
+        seen = sorted({c for ch in stale for c in ch})
+        print(f"spinekit batch: {len(stale)} finished run(s) in {args.output} recorded other option values "
+              f"({'; '.join(seen[:3])}{' …' if len(seen) > 3 else ''}): "
+              + ("they would run again" if args.dry_run else "running them again"), file=sys.stderr)
     if args.dry_run:
-        labels = {"ok": "done", "not-converged": "done (not-converged)", "failed": "failed (to retry)"}
-        for r in plan.runs:
-            status, _ = batch.run_status(os.path.join(args.output, r.name))
-            print(f"{r.name}\t{'to run' if args.force else labels.get(status, 'to run')}")
         print(f"{len(plan.runs)} run(s)", file=sys.stderr)
         return 0
 

@@ -20,8 +20,9 @@ for all its runs. Every run writes its folder (the files of ``spinekit run``) at
 does stops the batch. ``OUT/summary.csv`` is rewritten atomically as chunks finish.
 
 Resume: a run whose folder holds a ``manifest.json`` with ``"status": "ok"`` or ``"not-converged"``
-(kept with ``on_nonconvergence=warn``; see `DONE`) is skipped (listed as ``skipped`` with the
-outputs read back from its files) unless ``force``. The executor is started before anything is
+(kept with ``on_nonconvergence=warn``; see `DONE`) and the plan's criterion and solver option
+values (`folder_status`) is skipped (listed as ``skipped`` with the outputs read back from its
+files) unless ``force``. The executor is started before anything is
 written into OUT. A run's manifest records its grid values (``"parameters"``).
 
 Study-file problems are ``Y4xx`` diagnostics (docs/batch.md). This module imports nothing heavy
@@ -261,7 +262,7 @@ class Study:
         """The study with more grid factors (Y403 if a parameter repeats or conflicts: raised,
         or with ``strict=False`` kept in ``problems`` with the ``problems`` given)."""
         col = Collector(source)
-        _check_names([*self.factors, *extra], col)
+        _check_names([*self.factors, *extra], col, self.source)
         if strict:
             col.raise_if_errors()
         return replace(self, factors=tuple(self.factors) + tuple(extra),
@@ -271,13 +272,16 @@ class Study:
 _CONFLICTS = (("flexion", "lumbar-flexion"), ("flexion", "thoracic-flexion"))
 
 
-def _check_names(factors: Sequence[Factor], col: Collector) -> None:
+def _check_names(factors: Sequence[Factor], col: Collector, study_source: str = "") -> None:
+    """Y403 for a parameter given twice (naming where it was first given: the study file's line,
+    or the ``--grid`` it came from) and for parameters that conflict."""
     seen: dict[str, Factor] = {}
     for f in factors:
         for n in f.names:
             if n in seen:
                 first = seen[n]
-                where = (f"{first.source}:{first.line}" if first.source and first.line else
+                src = first.source or study_source
+                where = (f"{src}:{first.line}" if src and first.line and (src != col.file or src.startswith("--")) else
                          f"line {first.line}" if first.line else (first.source or "the study"))
                 col.add(f.line, "Y403", f"parameter '{n}' is given twice (first at {where})")
             seen.setdefault(n, f)
@@ -508,6 +512,10 @@ class Run:
     settings: tuple[tuple[str, Any], ...] = ()
     params: tuple[tuple[str, Any], ...] = ()
     key: str = ""
+    #: every option of the criterion and the solver, defaults included (as the manifest records
+    #: them): a folder run with other values — a default changed since — is run again
+    criterion_options: tuple[tuple[str, Any], ...] = ()
+    solver_options: tuple[tuple[str, Any], ...] = ()
 
     @property
     def parameters(self) -> dict[str, Any]:
@@ -638,6 +646,23 @@ def _spec_with_options(kind: str, base: str, options: Mapping[str, Any], cache: 
     return spec
 
 
+def _full_options(kind: str, spec: str, cache: dict) -> tuple[tuple[str, Any], ...]:
+    """Every option of the plugin ``spec`` (normalised) with its value, defaults included, as a
+    run's manifest records them (``get_params()``); () when it cannot be built here."""
+    from spinekit.core import registry
+    from spinekit.core.study import _params
+
+    if (kind, spec) not in cache:
+        try:
+            plugin = registry.criterion(spec) if kind == "criteria" else registry.solver(spec)
+            # only plain values: the repr of anything else may differ from process to process
+            cache[kind, spec] = tuple(sorted((k, v) for k, v in _params(plugin).items()
+                                             if v is None or isinstance(v, (bool, int, float, str))))
+        except SpinekitError:
+            cache[kind, spec] = ()
+    return cache[kind, spec]
+
+
 def plan(study: Study, *, criterion: str = "polynomial", solver: str = "rigid") -> Plan:
     """Expand ``study``: load its models and tasks (their own diagnostics), check every criterion
     and solver spec with the registry, apply the parameters, name the runs. ``criterion`` and
@@ -692,6 +717,7 @@ def plan(study: Study, *, criterion: str = "polynomial", solver: str = "rigid") 
     levels = [f.rows for f in study.factors]
     runs: list[Run] = []
     by_name: dict[str, Run] = {}
+    options_cache: dict = {}
     apply_errors: set[tuple[str, str]] = set()
     weights_checked: set[tuple[str, str]] = set()
     for mp in dict.fromkeys(study.models):
@@ -748,7 +774,8 @@ def plan(study: Study, *, criterion: str = "polynomial", solver: str = "rigid") 
                             "parameters); it runs once", "warning")
                     continue
                 run = Run(len(runs), name, mp, model.name, tp, task, crit, solv, settings,
-                          tuple((n, values[n]) for n in sorted(values, key=_order_key)), key)
+                          tuple((n, values[n]) for n in sorted(values, key=_order_key)), key,
+                          _full_options("criteria", crit, options_cache), _full_options("solvers", solv, options_cache))
                 by_name[name] = run
                 runs.append(run)
     if diags or col.errors:
@@ -1152,11 +1179,38 @@ def default_workers(runs: int) -> int:
     return max(1, min(os.cpu_count() or 1, int(runs) // RUNS_PER_WORKER))
 
 
+def option_changes(run: Run, man: Mapping) -> list[str]:
+    """How the criterion and solver options recorded in a finished run's manifest differ from
+    ``run``'s (``"criterion slack 1e-05 → 0.001"``; ``"criterion options not recorded"`` for a
+    manifest without them). Only options both sides have are compared (a plugin's new option
+    does not make old runs stale); [] when they agree."""
+    out = []
+    for kind, field_, planned in (("criterion", "criterion_options", run.criterion_options),
+                                  ("solver", "solver_options", run.solver_options)):
+        if not planned:
+            continue
+        recorded = man.get(field_)
+        if not isinstance(recorded, dict):
+            out.append(f"{kind} options not recorded")
+            continue
+        out += [f"{kind} {k} {format_value(recorded[k])} → {format_value(v)}" for k, v in planned
+                if k in recorded and recorded[k] != v]
+    return out
+
+
+def folder_status(run: Run, outdir) -> tuple[str, dict]:
+    """`run_status` of ``run``'s folder in ``outdir``, with ``"stale"`` for a finished run whose
+    manifest records other criterion or solver option values than ``run`` has, or none (a
+    default changed since it ran: it is run again; `option_changes` says what differs)."""
+    status, man = run_status(os.path.join(os.fspath(outdir), run.name))
+    if status in DONE and option_changes(run, man):
+        return "stale", man
+    return status, man
+
+
 def pending_runs(plan_: Plan, outdir, force: bool = False) -> list[Run]:
     """The runs of ``plan_`` a batch into ``outdir`` would run (not yet `DONE`, or all with ``force``)."""
-    outdir = os.fspath(outdir)
-    return list(plan_.runs) if force else [r for r in plan_.runs
-                                           if run_status(os.path.join(outdir, r.name))[0] not in DONE]
+    return list(plan_.runs) if force else [r for r in plan_.runs if folder_status(r, outdir)[0] not in DONE]
 
 
 def _executor(spec) -> tuple[Any, bool]:
@@ -1251,9 +1305,10 @@ def _finished_row(run: Run, outdir: str, started: float) -> dict | None:
     if status in DONE:
         return _done_row(run, folder, status, man, status)
     if status == "failed":
+        own = f"{run.name}:0: "  # an internal error names the run, which the row names already
+        errors = [e[len(own):] if e.startswith(own) else e for e in map(str, man.get("diagnostics") or ())]
         return {"index": run.index, "run": run.name, "status": "failed",
-                "error": _one_line(" | ".join(map(str, man.get("diagnostics") or ()))),
-                "wall_time_s": man.get("wall_time_s", "")}
+                "error": _one_line(" | ".join(errors)), "wall_time_s": man.get("wall_time_s", "")}
     return None
 
 
@@ -1262,7 +1317,8 @@ def _signals_held():
     """SIGINT and SIGTERM ignored inside the block (the main thread only; elsewhere a no-op)."""
     import signal
 
-    names = [n for n in ("SIGINT", "SIGTERM") if hasattr(signal, n)]
+    # a handler not installed from Python (getsignal() None) is left alone: it cannot be restored
+    names = [n for n in ("SIGINT", "SIGTERM") if hasattr(signal, n) and signal.getsignal(getattr(signal, n)) is not None]
     try:
         old = {n: signal.signal(getattr(signal, n), signal.SIG_IGN) for n in names}
     except ValueError:  # not the main thread
@@ -1271,8 +1327,7 @@ def _signals_held():
         yield
     finally:
         for n, h in old.items():
-            if h is not None:  # None: a handler not installed from Python, nothing to restore
-                signal.signal(getattr(signal, n), h)
+            signal.signal(getattr(signal, n), h)
 
 
 def _run_started(plan_: Plan, outdir: str, ex, force: bool, chunk_size: int | None, on_run, on_start, fault: str,
@@ -1296,7 +1351,7 @@ def _run_started(plan_: Plan, outdir: str, ex, force: bool, chunk_size: int | No
         todo: list[Run] = []
         for run in plan_.runs:
             folder = os.path.join(outdir, run.name)
-            status, man = ("missing", {}) if force else run_status(folder)
+            status, man = ("missing", {}) if force else folder_status(run, outdir)
             if status in DONE:
                 rows[run.index] = _done_row(run, folder, status, man, "skipped")
                 counts["skipped"] += 1
@@ -1351,9 +1406,14 @@ def _run_started(plan_: Plan, outdir: str, ex, force: bool, chunk_size: int | No
                         for got in answers:
                             record(got)
             except (KeyboardInterrupt, SystemExit, SpinekitError):
-                with _signals_held():  # a second Ctrl-C or SIGTERM must not lose the summary
-                    if stop is not None:
-                        stop()  # no run finishes after the summary is written
+                with _signals_held():
+                    flush(final=True)  # what the workers reported, at once
+                if stop is not None:
+                    try:  # signals live: a second Ctrl-C ends the wait for the workers
+                        stop()  # no run of an executor the batch started finishes after this
+                    except Exception:  # noqa: BLE001 - the summary matters more than the executor's fault
+                        pass
+                with _signals_held():  # a second Ctrl-C or SIGTERM must not cut the last write
                     # runs a worker finished in a chunk it had not handed back yet
                     for r in todo:
                         row = None if r.index in rows else _finished_row(r, outdir, started)

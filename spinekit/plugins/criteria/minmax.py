@@ -19,9 +19,10 @@ FDK iterations of the run (the Recruiter keeps the structure at that slack until
 ill-conditioned — in a frame of the ribcage model a cap looser by 1e-5 moved activations by up
 to 3.8 % — and FDK iterating on such answers stalls: with slack 1e-5 the shipped flexion sweep's
 minmax runs with ribcage took 2–689 s and one ended F601 after 36 min; with 1e-3 they take
-2–381 s and all converge. The answer depends on the slack: spinal loads change by up to ~2 %
-between 1e-6 and 1e-3 where the same equilibrium is found (docs/plugins.md, "minmax on a model
-short of strength"). With the frame solver's ``cvxpy_solver=HIGHS``
+1.5–421 s and all converge (the sweep 7 min instead of 39). The answer depends on the slack:
+L4L5 compression moves by up to 0.2 % between 1e-5 and 1e-3 where the same equilibrium is found
+on the ribcage model, by up to 2.1 % on the hardest frames without ribcage (docs/plugins.md,
+"minmax on a model short of strength"). With the frame solver's ``cvxpy_solver=HIGHS``
 (``--solver fdk:cvxpy_solver=HIGHS``) the LP pass runs on HiGHS and the QP pass on Clarabel (HiGHS's QP solver fails on some second passes); results report
 ``HIGHS+CLARABEL``.
 """
