@@ -408,16 +408,19 @@ class Recruiter(ActiveSet):
                 "memo_hits": self.memo_hits, "elimination_fallbacks": self.elimination_fallbacks,
                 "loose_solves": self.loose_solves}
 
-    def reset_warm_starts(self) -> None:
+    def reset_warm_starts(self, keep_fallbacks: bool = False) -> None:
         """Forget the previous solutions the fast path starts from (compiled problems are kept).
         Call it at the start of an independent run (``core.study`` does, through the solver's
         ``reset_warm_starts``) so that its answers do not depend, even at round-off, on what
         this Recruiter solved before: a batch then gives the same bytes with any executor.
         Structures that fell back from reaction elimination (``elimination_fallbacks``) or to
-        the criterion's ``lexicographic_fallback`` (``loose_solves``) try the first way again."""
+        the criterion's ``lexicographic_fallback`` (``loose_solves``) try the first way again —
+        unless ``keep_fallbacks`` (a solver starting a frame afresh inside a run: the answers
+        stay those the run has been getting)."""
         self._warm.clear()
-        self._keep_reactions.clear()
-        self._loose.clear()
+        if not keep_fallbacks:
+            self._keep_reactions.clear()
+            self._loose.clear()
 
     def compiled_problems(self, problem: RecruitmentProblem) -> list:
         """The cvxpy Problems (one per lexicographic stage) used for ``problem``'s structure, or

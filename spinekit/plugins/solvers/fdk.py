@@ -540,8 +540,11 @@ class FDKSolver(RigidSolver):
     def _fresh(self, model, frame, criterion, meas, cfg, prev_state, m0, offers):
         """A run of the frame from ``m0`` as a fresh solve: no carried secant response and the
         recruitments' warm starts forgotten (the fast path's start would be the stalled
-        iterate); None when it cannot be evaluated (SpinekitError, e.g. kinematics at m0)."""
-        self.reset_warm_starts()
+        iterate; a structure's fallback to its criterion's slack is kept: the restarts and
+        the partitioned search solve the map the run has been solving, not the exact answers
+        again until the next switch); None when it cannot be evaluated (SpinekitError, e.g.
+        kinematics at m0)."""
+        self.reset_warm_starts(keep_fallbacks=True)
         try:
             return self._iterate(model, frame, criterion, meas, cfg, prev_state,
                                  np.zeros((meas.k, meas.k)), m0=m0, offers=offers)

@@ -64,12 +64,13 @@ class RigidSolver(Solver):
                                    eliminate_reactions=self.eliminate_reactions)
         return cache[key]
 
-    def reset_warm_starts(self) -> None:
+    def reset_warm_starts(self, keep_fallbacks: bool = False) -> None:
         """Forget the Recruiters' previous solutions (their compiled problems are kept). The
         study calls this at the start of every run, so a run's numbers never depend on the runs
-        this (cached) solver instance solved before."""
+        this (cached) solver instance solved before; ``keep_fallbacks``: see
+        `Recruiter.reset_warm_starts` (a frame solved afresh inside a run)."""
         for rec in self.__dict__.get("_recruiters", {}).values():
-            rec.reset_warm_starts()
+            rec.reset_warm_starts(keep_fallbacks=keep_fallbacks)
 
     def kinematics(self, model, frame, fdk_values=None):
         from spinekit.core.kinematics import solve_frame
