@@ -715,6 +715,24 @@ def test_minmax_second_pass_on_a_thin_set():
     assert ref <= tight.activations.max() <= ref * (1 + 1e-5) and tight.max_residual <= 1e-6
 
 
+def test_a_switch_to_the_slack_is_kept_within_a_run_and_forgotten_between_runs():
+    """After minmax's structure switched to its slack (`Recruiter.switches`), a solver that
+    starts a frame afresh inside the run (`reset_warm_starts(keep_fallbacks=True)`) keeps it:
+    the next solve goes straight to the slack; a new run (`reset_warm_starts()`) tries the exact
+    pass again and switches again."""
+    prob = saved_problem("minmax_thin_second_pass.npz")
+    rec = Recruiter("minmax", eliminate_reactions=False)
+    first = rec.solve(prob)
+    assert rec.switches == 1 and rec.cache_info()["loose_solves"] == 1
+    rec.reset_warm_starts(keep_fallbacks=True)
+    again = rec.solve(prob)
+    assert rec.switches == 1 and rec.cache_info()["loose_solves"] == 2
+    np.testing.assert_allclose(again.forces, first.forces, rtol=0, atol=1e-9 * first.forces.max())
+    rec.reset_warm_starts()
+    rec.solve(prob)
+    assert rec.switches == 2 and rec.cache_info()["loose_solves"] == 3
+
+
 def test_declared_cones_checked_for_every_formulation():
     """The conformance check of the declared cones, on the polynomial's two cone forms, and on
     a criterion whose declaration leaves out the cones it creates (it must fail)."""
