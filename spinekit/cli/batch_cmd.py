@@ -102,15 +102,16 @@ def run(args) -> int:
         raise SpinekitError(list(exc.diagnostics) + bad_executor + bad_output) from None
     if bad_executor or bad_output:
         raise SpinekitError(bad_executor + bad_output)
+    statuses = [batch.folder_status(r, args.output) for r in plan.runs]  # each run folder read once
     if getattr(executor, "workers", None) == 0 and not getattr(executor, "scheduler", "") and not args.dry_run:
         # neither --workers nor workers=N: no more workers than the runs to do make up for
-        executor.workers = batch.default_workers(len(batch.pending_runs(plan, args.output, args.force)))
+        todo = len(plan.runs) if args.force else sum(st not in batch.DONE for st, _ in statuses)
+        executor.workers = batch.default_workers(todo)
     for w in plan.warnings:
         print(str(w), file=sys.stderr)
     labels = {"ok": "done", "not-converged": "done (not-converged)", "failed": "failed (to retry)"}
     stale = []
-    for r in plan.runs:
-        status, man = batch.folder_status(r, args.output)
+    for r, (status, man) in zip(plan.runs, statuses):
         label = labels.get(status, "to run")
         if status == "stale":
             changes = batch.option_changes(r, man)

@@ -1251,6 +1251,14 @@ def run_batch(plan_: Plan, outdir, *, executor: Any = "local", force: bool = Fal
     if pending_runs(plan_, outdir, force):  # start the executor first: P705/P706 must not leave a half-made OUT behind
         ex, owned = _executor(executor)
         owned = owned if close_executor is None else bool(close_executor)
+
+    def stop() -> None:
+        """Stop the workers now (an executor the batch started itself)."""
+        nonlocal owned
+        if ex is not None and owned:
+            getattr(ex, "terminate", ex.close)()
+            owned = False
+
     try:
         if ex is not None:
             try:
@@ -1261,18 +1269,9 @@ def run_batch(plan_: Plan, outdir, *, executor: Any = "local", force: bool = Fal
                 from spinekit.core.registry import plugin_failure
 
                 raise plugin_failure(ex, "__enter__() (starting its workers)", exc, "--executor") from None
-        def stop() -> None:
-            """Stop the workers now (an executor the batch started itself)."""
-            nonlocal owned
-            if ex is not None and owned:
-                getattr(ex, "terminate", ex.close)()
-                owned = False
-
         rows = _run_started(plan_, outdir, ex, force, chunk_size, on_run, on_start, fault, summary, stop)
     except BaseException:
-        if ex is not None and owned:
-            getattr(ex, "terminate", ex.close)()
-            owned = False
+        stop()
         raise
     finally:
         if ex is not None and owned:

@@ -18,8 +18,9 @@ FDK iterations of the run (the Recruiter keeps the structure at that slack until
 ``reset_warm_starts()``, which every run calls first). The tie-break on a thin set is
 ill-conditioned — in a frame of the ribcage model a cap looser by 1e-5 moved activations by up
 to 3.8 % — and FDK iterating on such answers stalls: with slack 1e-5 the shipped flexion sweep's
-minmax runs with ribcage took 2–689 s and one ended F601 after 36 min; with 1e-3 they take
-1.5–421 s and all converge (the sweep 7 min instead of 39). The answer depends on the slack:
+minmax runs with ribcage took 2–689 s and one ended F601 after 36 min; with 1e-3 1.5–421 s,
+all converged (the sweep 7 min instead of 39; measured before FDK re-evaluated its iterate
+after a switch to the slack, docs/batch.md has the sweep since). The answer depends on the slack:
 L4L5 compression moves by up to 0.2 % between 1e-5 and 1e-3 where the same equilibrium is found
 on the ribcage model, by up to 2.1 % on the hardest frames without ribcage (docs/plugins.md,
 "minmax on a model short of strength"). With the frame solver's ``cvxpy_solver=HIGHS``

@@ -751,7 +751,6 @@ class FDKSolver(RigidSolver):
                     break
                 modes.pop(0)
             if best is None and getattr(rec, "switches", 0) != seen:
-                modes = list(all_modes)
                 continue  # the trials were judged against an answer that has changed since
             if best is None:
                 reason = "no step along the Newton directions reduced the residual"
