@@ -308,3 +308,32 @@ def test_validate_foresees_a_muscle_whose_points_meet_in_a_frame(tmp_path, capsy
     assert ": M209: frame 2 (t = 1 s), FDK measures at rest: muscle 'meets': path segment 1" in err, err
     assert main(["run", bad, task, "-o", str(tmp_path / "o"), "--solver", "rigid"]) == 1
     assert ": M209: frame 2 (t = 1 s): muscle 'meets'" in capsys.readouterr().err
+
+
+def test_validate_study_foresees_m209_once_per_posture(tmp_path, capsys):
+    """`validate STUDY` looks ahead for M209 as `validate MODEL TASK` does, in every planned
+    run; runs with the same model and task (here the two criteria at 20°) are solved and said
+    once, with their names. The runs at 0° have no warning."""
+    import numpy as np
+
+    from spinekit.core.kinematics import solve_frame
+    from spinekit.core.task import variables
+
+    model = load_model(SMALL)
+    still = _file(tmp_path, "still.xml", '<task name="still" frames="1"><posture flexion="20"/></task>')
+    st = solve_frame(model, 0.0, variables(model, load_task(still, model), 0.0), velocities=False)
+    r5, R5 = st.poses.pose("L5")
+    r4, R4 = st.poses.pose("L4")
+    p4 = R4.T @ (r5 + R5 @ np.array([-0.05, 0.01, 0.02]) - r4) * 1e3  # mm, on L4
+    muscle = (f'<muscle name="meets" strength="100"><path><point body="L5" pos="-50 10 20"/>'
+              f'<point body="L4" pos="{p4[0]:.9f} {p4[1]:.9f} {p4[2]:.9f}"/></path></muscle>\n  <disc')
+    _file(tmp_path, "meets.xml", open(SMALL).read().replace("<disc", muscle, 1))
+    study = _file(tmp_path, "sweep.xml", '<study name="sweep" schema-version="1"><model file="meets.xml"/>'
+                  '<task file="still.xml"/><solver spec="rigid"/><grid><parameter name="flexion" values="0|20"/>'
+                  '<parameter name="criterion" values="polynomial|minmax"/></grid></study>')
+    assert main(["validate", study]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ": M209: " in ln]
+    assert len(lines) == 1, lines
+    assert "frame 0 (t = 0 s), FDK measures at rest: muscle 'meets'" in lines[0]
+    names = lines[0][lines[0].rindex("(runs ") + 6:-1].split(", ")
+    assert len(names) == 2 and all("20" in n for n in names), names

@@ -432,3 +432,50 @@ def test_a_result_lists_its_warnings():
     every = [d for f in res.frames for d in f.diagnostics if d.code == "R506"]
     assert codes.count("T409") == 1 and len(every) == 3 and codes.count("R506") == 3
     assert all(d.severity == "warning" for d in res.warnings)
+
+
+def test_run_study_checks_its_settings():
+    """The study's settings, before any frame and all at once (F603): a key the solver does not
+    read was ignored (a typo, or an FDK setting given to `run_study`'s default solver 'rigid'),
+    and a bad stiffness_scale was a ValueError from inside the elastic forces."""
+    from spinekit.core.errors import SpinekitError
+    from spinekit.core.study import run_study
+
+    task = os.path.join(TASKS, "flexion20.xml")
+    with pytest.raises(SpinekitError) as e:
+        run_study(SMALL, task, settings={"fdk_tolerence": 1.0, "fdk_max_iterations": 5,
+                                         "on_nonconvergence": "Warning", "stiffness_scale": -1})
+    lines = str(e.value).splitlines()
+    assert [d.code for d in e.value.diagnostics] == ["F603"] * 4 and all(ln.startswith("settings:0: F603: ") for ln in lines)
+    assert "setting 'fdk_tolerence' is not read by solver 'rigid'; did you mean 'fdk_tolerance'? (read by solvers " \
+           "'fdk', 'fdk-concurrent';" in lines[0]
+    assert "setting 'fdk_max_iterations' is not read by solver 'rigid' (read by solvers 'fdk', 'fdk-concurrent'; " \
+           "run_study's default solver is 'rigid'" in lines[1] and lines[1].endswith(
+               "'rigid' reads: on_nonconvergence, stiffness_scale")
+    assert "on_nonconvergence: expected 'error' or 'warn', got 'Warning'" in lines[2]
+    assert "stiffness_scale: expected a number in (0, 1000]" in lines[3]
+    with pytest.raises(SpinekitError, match="'fdk_inner_iterations' is not read by solver 'fdk-concurrent'"):
+        run_study(SMALL, task, solver="fdk-concurrent", settings={"fdk_inner_iterations": 3})
+    with pytest.raises(SpinekitError) as e:
+        run_study(SMALL, task, settings={"stiffness_scale": {"disc_L4L55": 2.0, "*": float("nan")}})
+    assert [d.message for d in e.value.diagnostics] == [
+        "stiffness_scale names 'disc_L4L55', which is no elastic element of the model; did you mean 'disc_L4L5'?",
+        "stiffness_scale['*']: expected a number in [0, 1000], got nan"]
+
+
+def test_settings_per_element_scale_and_case():
+    """stiffness_scale as a mapping scales the elements it names ('*': the rest), and
+    on_nonconvergence is read in any case: 'WARN' kept the frame in the solver but the study,
+    comparing with 'warn', raised F601."""
+    from spinekit.core.study import run_study
+
+    task = os.path.join(TASKS, "standing.xml")
+    loads = lambda res: [(j.compression, j.shear_ap) for j in res.frames[0].joint_loads]  # noqa: E731
+    every = run_study(SMALL, task, solver="fdk", settings={"stiffness_scale": 2.0})
+    star = run_study(SMALL, task, solver="fdk", settings={"stiffness_scale": {"*": 2.0}})
+    named = run_study(SMALL, task, solver="fdk", settings={"stiffness_scale": {"disc_L4L5": 2.0, "disc_L5S1": 2.0}})
+    one = run_study(SMALL, task, solver="fdk", settings={"stiffness_scale": {"disc_L4L5": 2.0}})
+    assert loads(every) == loads(star) == loads(named) != loads(one)
+    kept = run_study(SMALL, task, solver="fdk:restart=false,partition=false,jacobian=elastic",
+                     settings={"fdk_max_iterations": 1, "on_nonconvergence": " WARN"})
+    assert not kept.converged and kept.settings["on_nonconvergence"] == "warn"

@@ -3,7 +3,8 @@ given with models are also checked against them, a study is planned as `spinekit
 --dry-run` plans it (its models and tasks, plugin specs, parameters). A model also gets the kinematic structure check of
 `run` (K301, K302) and its neutral posture the M218 check; a task with a model the joint limits at
 every frame (T404), the T408/T409 warnings and M209 as a warning where a frame's posture (FDK measures
-at rest) makes two points of a muscle meet. Warnings go to standard error and do not fail."""
+at rest) makes two points of a muscle meet; a study's planned runs get the same T404 and M209 checks.
+Warnings go to standard error and do not fail."""
 
 
 def configure(parser):
@@ -14,21 +15,30 @@ def configure(parser):
 
 def _runs_within_limits(planned, say) -> bool:
     """Each planned run's postures against its model's joint limits (T404), as `run` checks them
-    before the first frame; said with the run's name, since a grid value may be the cause."""
+    before the first frame, and the M209 warnings of `path_warnings` (once per model and task:
+    runs that differ only in criterion, solver or settings share their postures); said with the
+    run's names, since a grid value may be the cause."""
     from spinekit.core.errors import SpinekitError
-    from spinekit.core.study import check_limits, prepare_model
+    from spinekit.core.study import check_limits, path_warnings, prepare_model
     from spinekit.core.xmlio import load_model
 
-    models, ok = {}, True
+    models, postures, ok = {}, {}, True
     for r in planned.runs:
         try:
             if r.model_path not in models:
                 models[r.model_path] = load_model(r.model_path)
-            check_limits(prepare_model(models[r.model_path], r.task), r.task)
+            scaled = prepare_model(models[r.model_path], r.task)
+            check_limits(scaled, r.task)
         except SpinekitError as exc:
             ok = False
             for d in exc.diagnostics:
                 say(d, f" (run {r.name})")
+            continue
+        postures.setdefault((r.model_path, repr(r.task)), (scaled, r.task, []))[2].append(r.name)
+    for scaled, task, names in postures.values():
+        suffix = f" (run {names[0]})" if len(names) == 1 else f" (runs {', '.join(names)})"
+        for d in path_warnings(scaled, task):
+            say(d, suffix)
     return ok
 
 

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import difflib
 import glob
 import hashlib
 import io
@@ -50,7 +49,8 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 from spinekit.core.blas import BLAS_THREAD_VARS, blas_env  # noqa: F401  (their home before spinekit.core.blas)
-from spinekit.core.errors import Collector, Diagnostic, SpinekitError
+from spinekit.core.errors import Collector, Diagnostic, SpinekitError, did_you_mean
+from spinekit.core.protocols import MAX_STIFFNESS_SCALE
 
 if TYPE_CHECKING:  # pragma: no cover
     from spinekit.core.model import Model
@@ -98,7 +98,7 @@ PARAMETERS: dict[str, ParamSpec] = {p.name: p for p in (
     ParamSpec("hand-load-z", "number", "m", -3, 3, help="hand-load position z (right) from L5S1"),
     ParamSpec("subject-mass", "number", "kg", 20, 300, help="subject body mass (the model is scaled)"),
     ParamSpec("subject-height", "number", "m", 1.0, 2.5, help="subject height (the model is scaled)"),
-    ParamSpec("stiffness-scale", "number", "", 0, 1000, lo_open=True,
+    ParamSpec("stiffness-scale", "number", "", 0, MAX_STIFFNESS_SCALE, lo_open=True,
               help="factor on every elastic element's stiffness"),
     ParamSpec("criterion", "spec", "", help="recruitment criterion spec (polynomial|minmax …)"),
     ParamSpec("solver", "spec", "", help="frame solver spec (rigid|fdk …)"),
@@ -307,9 +307,7 @@ def _check_names(factors: Sequence[Factor], col: Collector, study_source: str = 
 
 def _unknown(name: str, col: Collector, line: int) -> None:
     names = list(PARAMETERS) + ["criterion.OPTION", "solver.OPTION"]
-    close = difflib.get_close_matches(name, list(PARAMETERS), n=1)
-    hint = f"; did you mean '{close[0]}'?" if close else ""
-    col.add(line, "Y402", f"unknown parameter '{name}'{hint}; parameters: {', '.join(names)}")
+    col.add(line, "Y402", f"unknown parameter '{name}'{did_you_mean(name, PARAMETERS)}; parameters: {', '.join(names)}")
 
 
 def _factor(items: Sequence[tuple[str, str, int]], col: Collector, line: int) -> Factor | None:

@@ -4,12 +4,11 @@
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 
 import numpy as np
 
-from spinekit.core.errors import Collector
+from spinekit.core.errors import Collector, did_you_mean
 from spinekit.core.model import GROUND, JOINT_CONSTRAINS, MEASURES, POSTURE_VARIABLES, Model, PathPoint
 
 _REF_CODES = ("M201", "M202")
@@ -81,10 +80,7 @@ class _Scope:
             if not self.schema_said(line):
                 _add(self.col, line, "M202", f"{what} names no body")
             return
-        names = list(self.bodies) + [GROUND]
-        same_case = [n for n in names if n.lower() == body.lower()]
-        close = same_case or difflib.get_close_matches(body, names, n=1)
-        hint = f"; did you mean '{close[0]}'?" if close else ""
+        hint = did_you_mean(body, list(self.bodies) + [GROUND])
         _add(self.col, line, "M202", f"{what} names body '{body}', which is not defined{hint}")
 
     def resolve(self, p: PathPoint, what: str) -> PathPoint | None:

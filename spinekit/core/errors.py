@@ -18,6 +18,21 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 
+def closest(name: str, choices) -> str | None:
+    """The choice closest to ``name`` (one differing only in case first), None when none is close."""
+    import difflib
+
+    choices = list(choices)
+    close = [c for c in choices if c.lower() == name.lower()] or difflib.get_close_matches(name, choices, n=1)
+    return close[0] if close else None
+
+
+def did_you_mean(name: str, choices) -> str:
+    """``"; did you mean 'X'?"`` with the `closest` choice, or "" when none is close."""
+    close = closest(name, choices)
+    return f"; did you mean '{close}'?" if close else ""
+
+
 @dataclass(frozen=True, order=True)
 class Diagnostic:
     """One problem: where (file, line; line 0 = whole file), stable code, message, severity."""

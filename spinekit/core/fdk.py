@@ -39,7 +39,7 @@ from spinekit.core.errors import Diagnostic, SpinekitError
 __all__ = ["FDKMeasures", "FDKSettings", "Sensitivity", "fdk_measures", "resolve_settings",
            "sensitivity", "projected_residual", "newton_step", "limit_step", "singular_measures",
            "nonconvergence", "residual_text", "TRANSLATION_TOLERANCE", "ROTATION_TOLERANCE", "MIN_TOLERANCE",
-           "MAX_STEP_TRANSLATION", "MAX_STEP_ROTATION"]
+           "MAX_STEP_TRANSLATION", "MAX_STEP_ROTATION", "FDK_SETTINGS"]
 
 #: default residual tolerance of an FDK translation without ``tolerance`` in the model (N)
 TRANSLATION_TOLERANCE = 1.0
@@ -54,6 +54,9 @@ MAX_STEP_TRANSLATION = 0.005
 MAX_STEP_ROTATION = 0.1
 
 JACOBIANS = ("elastic", "broyden", "fd")
+#: the study settings `resolve_settings` reads (besides ``on_nonconvergence``, the study's own)
+FDK_SETTINGS = frozenset({"fdk_tolerance", "fdk_max_iterations", "fdk_max_step", "fdk_line_search",
+                          "fdk_jacobian", "fdk_inner_iterations"})
 
 
 # ----------------------------------------------------------------------------- measures

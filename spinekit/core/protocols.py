@@ -455,6 +455,11 @@ class FrameSolution:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
 
+#: largest stiffness scale the study setting ``stiffness_scale``, a solver's option of that name,
+#: ``--stiffness-scale`` or the grid parameter ``stiffness-scale`` may give
+MAX_STIFFNESS_SCALE = 1000.0
+
+
 class Solver(Plugin):
     """Solves one frame: kinematics, equilibrium ``C·f = d``, recruitment (and FDK iterations).
 
@@ -469,6 +474,10 @@ class Solver(Plugin):
     """
 
     kind: ClassVar[str] = "solvers"
+    #: the study settings (``FrameInput.settings`` keys) this solver reads, besides the study's
+    #: own ``on_nonconvergence``; ``run_study`` refuses any other key (F603). None: not declared,
+    #: and then no key is refused
+    settings_keys: ClassVar[frozenset[str] | None] = None
 
     def solve_frame(self, model, frame, criterion: Criterion) -> FrameSolution:  # pragma: no cover
         raise NotImplementedError

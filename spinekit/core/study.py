@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spinekit.core.blas import BLAS_THREAD_VARS
-from spinekit.core.errors import Collector, Diagnostic, SpinekitError
+from spinekit.core.errors import Collector, Diagnostic, SpinekitError, did_you_mean
 from spinekit.core.model import MEASURES, Load, Model
 from spinekit.core.results import JointLoad, OutputFolder, csv_text, joint_load, json_text
 from spinekit.core.task import Task, check_task, variables as task_variables
@@ -306,6 +306,84 @@ def path_warnings(model: Model, task: Task) -> list[Diagnostic]:
     return out
 
 
+#: the settings the study itself reads (every solver gets them too)
+STUDY_SETTINGS = frozenset({"on_nonconvergence"})
+
+
+def check_settings(model: Model, settings: Mapping, solver) -> dict:
+    """The study ``settings`` checked, all problems at once (F603 on ``settings``), before any
+    frame: every key is read by the study (`STUDY_SETTINGS`) or by the solver (its
+    ``settings_keys``; not checked when a solver does not declare them), ``on_nonconvergence``
+    is "error" or "warn" (returned lower-case), ``stiffness_scale`` a factor in (0, 1000] or a
+    mapping of elastic element names (or "*") to factors in [0, 1000]. Returns the settings."""
+    from spinekit.core.elastic import elastic_set
+    from spinekit.core.protocols import MAX_STIFFNESS_SCALE
+
+    col = Collector("settings")
+    out = dict(settings)
+    declared = getattr(type(solver), "settings_keys", None)
+    name = getattr(solver, "name", "") or type(solver).__name__
+    for key in out:
+        if not isinstance(key, str):
+            col.add(0, "F603", f"a setting's name is text, got {key!r}")
+        elif declared is not None and key not in STUDY_SETTINGS and key not in declared:
+            col.add(0, "F603", f"setting '{key}' is not read by solver '{name}'{_setting_hint(key, declared, name)}")
+    if "on_nonconvergence" in out:
+        v = out["on_nonconvergence"]
+        onc = v.strip().lower() if isinstance(v, str) else v
+        if onc not in ("error", "warn"):
+            col.add(0, "F603", f"on_nonconvergence: expected 'error' or 'warn', got {v!r}")
+        else:
+            out["on_nonconvergence"] = onc
+    if "stiffness_scale" in out:
+        v = out["stiffness_scale"]
+
+        def factor(x, lo_open: bool) -> bool:
+            return isinstance(x, numbers.Real) and not isinstance(x, bool) and math.isfinite(x) \
+                and (x > 0 if lo_open else x >= 0) and x <= MAX_STIFFNESS_SCALE
+
+        if isinstance(v, Mapping):
+            names = set(elastic_set(model).names)
+            for k, x in v.items():
+                if k != "*" and k not in names:
+                    col.add(0, "F603", f"stiffness_scale names '{k}', which is no elastic element of the model"
+                                       + did_you_mean(k, sorted(names)))
+                if not factor(x, False):
+                    col.add(0, "F603", f"stiffness_scale['{k}']: expected a number in [0, {MAX_STIFFNESS_SCALE:g}], "
+                                       f"got {x!r}")
+        elif not factor(v, True):
+            col.add(0, "F603", f"stiffness_scale: expected a number in (0, {MAX_STIFFNESS_SCALE:g}] or a mapping "
+                               f"of elastic element names to factors, got {v!r}")
+    col.raise_if_errors()
+    return out
+
+
+def _setting_hint(key: str, declared, name: str) -> str:
+    """What to say of a setting solver ``name`` does not read: the closest setting any installed
+    solver reads (``key`` itself when one does) and which solvers read it; then what ``name``
+    reads."""
+    from spinekit.core import registry
+    from spinekit.core.errors import closest
+
+    readers: dict[str, frozenset] = {}
+    for other in registry.names("solvers"):
+        try:
+            keys = getattr(registry.load("solvers", other), "settings_keys", None)
+        except SpinekitError:  # a broken third-party plugin: no hint from it
+            continue
+        if keys:
+            readers[other] = keys
+    mine = STUDY_SETTINGS | set(declared)
+    known = mine.union(*readers.values())
+    target = key if key in known else closest(key, known)
+    hint = "" if target is None or target == key else f"; did you mean '{target}'?"
+    others = sorted(o for o, keys in readers.items() if o != name and target in keys and target not in mine)
+    if others:
+        hint += (f" (read by solver{'s' if len(others) > 1 else ''} {', '.join(repr(o) for o in others)}; "
+                 "run_study's default solver is 'rigid', `spinekit run` uses 'fdk')")
+    return hint + f"; '{name}' reads: {', '.join(sorted(mine))}"
+
+
 def check_criterion(model: Model, criterion) -> None:
     """The criterion's options against the model, before any frame is solved: its ``weight``
     (`Criterion.check_weights`: every muscle has the quantity it names, e.g. ``volume``). Raises
@@ -523,7 +601,8 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
     """Run ``task`` on ``model``: every frame through the solver and criterion given — registry
     specs such as "polynomial:p=3", "fdk", plugin instances (validated) or plugin classes (made
     with their defaults). ``model`` and ``task`` may also be file paths. The default solver here is
-    "rigid" (FDK measures held at their start values); `spinekit run` uses "fdk". Raises
+    "rigid" (FDK measures held at their start values); `spinekit run` uses "fdk". ``settings``
+    are checked first (`check_settings`: keys the solver does not read are F603). Raises
     SpinekitError on bad input or a frame that cannot be solved; a frame that does not converge is
     an error unless ``settings["on_nonconvergence"] == "warn"`` (then it is recorded in the
     diagnostics)."""
@@ -555,6 +634,7 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
     # a spec, an instance (validated) or a plugin class (made with its defaults)
     crit, solv = registry.criterion(criterion), registry.solver(solver)
     check_criterion(model, crit)  # its options against the (scaled) model, before any frame
+    settings = check_settings(model, settings, solv)
     frames: list[FrameResult] = []
     previous = None
     times = task.times

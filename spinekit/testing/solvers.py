@@ -221,6 +221,22 @@ def test_declares_protocol_data(make):
     assert s.name and s.kind == "solvers" and isinstance(s.description, str)
     req = type(s).requires
     assert isinstance(req, (str, tuple)) and all(isinstance(r, str) for r in ((req,) if isinstance(req, str) else req))
+    keys = type(s).settings_keys  # the study settings it reads (None: not declared)
+    assert keys is None or (isinstance(keys, frozenset) and all(isinstance(k, str) for k in keys)), keys
+
+
+def test_declared_settings_are_accepted(make, files):
+    """Every setting a solver declares, and the study's own, get past the study's check of the
+    keys (`check_settings`; the values of a solver's own settings are the solver's to check)."""
+    from spinekit.core.study import STUDY_SETTINGS, check_settings
+
+    s = make()
+    keys = type(s).settings_keys
+    if keys is None:
+        pytest.skip("the solver does not declare the settings it reads")
+    study_values = {"stiffness_scale": 1.0, "on_nonconvergence": "warn"}
+    given = {k: study_values.get(k) for k in keys | STUDY_SETTINGS}
+    assert check_settings(files["column"], given, s).keys() == given.keys()
 
 
 def test_spec_round_trip(make, plugin_registry):

@@ -78,7 +78,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from spinekit.core.errors import SpinekitError
-from spinekit.core.fdk import (MIN_TOLERANCE, FDKMeasures, FDKSettings, fdk_measures, limit_step,
+from spinekit.core.fdk import (FDK_SETTINGS, MIN_TOLERANCE, FDKMeasures, FDKSettings, fdk_measures, limit_step,
                                neutral_fdk_values, newton_step, nonconvergence, projected_residual, resolve_settings,
                                sensitivity, singular_measures, f602)
 from spinekit.core.protocols import FrameSolution, parse_float
@@ -199,6 +199,7 @@ class FDKSolver(RigidSolver):
     description: ClassVar[str] = ("force-dependent kinematics (Andersen et al. 2011): Newton steps on "
                                   "the FDK residuals with the elastic stiffness")
     option_types: ClassVar[dict] = {"tolerance": parse_float}
+    settings_keys: ClassVar[frozenset[str]] = RigidSolver.settings_keys | FDK_SETTINGS
 
     def __init__(self, tolerance: float | None = None, max_iterations: int = 40, max_step: float = 0.005,
                  max_step_rotation: float = 0.1, line_search: bool = True, on_nonconvergence: str = "error",

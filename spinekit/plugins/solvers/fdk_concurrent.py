@@ -49,6 +49,7 @@ class ConcurrentFDKSolver(FDKSolver):
     name: ClassVar[str] = "fdk-concurrent"
     description: ClassVar[str] = ("concurrent FDK: FDK increments beside the muscle activations in one "
                                   "convex program, elasticity linearised and re-linearised (COMAK-like)")
+    settings_keys: ClassVar[frozenset[str]] = FDKSolver.settings_keys - {"fdk_inner_iterations"}
 
     def _kinds(self, meas) -> dict:
         return {nm: KIND for nm in meas.names}

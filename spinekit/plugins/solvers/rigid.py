@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from spinekit.core.fdk import neutral_fdk_values
-from spinekit.core.protocols import FrameSolution, Solver
+from spinekit.core.protocols import MAX_STIFFNESS_SCALE, FrameSolution, Solver
 
 
 @dataclass
@@ -41,16 +41,12 @@ class ReactionsOnly:
         return {}
 
 
-#: largest elastic stiffness scale a solver option may give (as ``--stiffness-scale`` and the
-#: grid parameter ``stiffness-scale``)
-MAX_STIFFNESS_SCALE = 1000.0
-
-
 class RigidSolver(Solver):
     """One recruitment per frame with FDK measures held rigid (reactions on)."""
 
     name: ClassVar[str] = "rigid"
     description: ClassVar[str] = "kinematics, equilibrium and recruitment; FDK measures held rigid"
+    settings_keys: ClassVar[frozenset[str]] = frozenset({"stiffness_scale"})
 
     def __init__(self, eliminate_reactions: bool = False, reserves: bool = False, stiffness_scale: float = 1.0,
                  cvxpy_solver: str = ""):
