@@ -12,7 +12,7 @@ z right; gravity along −y).
 
 __version__ = "0.1.0"
 
-__all__ = ["load_model", "load_task", "write_model", "SpinekitError", "__version__"]
+__all__ = ["load_model", "load_task", "write_model", "SpinekitError", "SpinekitWarning", "__version__"]
 
 
 def load_model(path):
@@ -40,8 +40,8 @@ def load_task(path):
 
 
 def __getattr__(name):
-    if name == "SpinekitError":
-        from spinekit.core.errors import SpinekitError
+    if name in ("SpinekitError", "SpinekitWarning"):
+        from spinekit.core import errors
 
-        return SpinekitError
+        return getattr(errors, name)
     raise AttributeError(name)

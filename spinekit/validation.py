@@ -370,17 +370,20 @@ def _spec(solver) -> str:
 
 
 def _run_reserves(model, task, solver, criterion, settings, reserves):
+    import functools
+
     from spinekit.core.study import run_study
 
+    run = functools.partial(run_study, model, task, criterion=criterion, settings=dict(settings or {}), warn=False)
     if reserves == "always":
-        res = run_study(model, task, criterion=criterion, solver=_with_reserves(solver), settings=dict(settings or {}))
+        res = run(solver=_with_reserves(solver))
         return res, reserve_note(res)
     try:
-        return run_study(model, task, criterion=criterion, solver=solver, settings=dict(settings or {})), ""
+        return run(solver=solver), ""
     except SpinekitError as exc:
         if reserves != "fallback" or not any(d.code == "R501" for d in exc.diagnostics):
             raise
-    res = run_study(model, task, criterion=criterion, solver=_with_reserves(solver), settings=dict(settings or {}))
+    res = run(solver=_with_reserves(solver))
     return res, "reserves " + (reserve_note(res) or "switched on, unused")
 
 
@@ -1248,7 +1251,7 @@ def passive_stiffness_ratio(model, direction: str = "thoracic-flexion", angle_de
     k = ("rz", "rx", "ry").index(mn) + 3
     task = Task("passive", 1, 0.0, mdl.reference_mass, mdl.reference_height,
                 (Keyframe(0.0, ((direction, math.radians(angle_deg)),)),))
-    res = run_study(mdl, task, solver=solver or default_solver(), settings={"on_nonconvergence": "warn"})
+    res = run_study(mdl, task, solver=solver or default_solver(), settings={"on_nonconvergence": "warn"}, warn=False)
     f = res.frames[0]
     rf = f.solution.recruitment.reaction_forces()
     meas = f.solution.extra["state"].joint_measures()

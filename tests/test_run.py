@@ -7,6 +7,8 @@ import os
 import numpy as np
 import pytest
 
+import spinekit
+
 from spinekit.cli.main import main
 
 ROOT = os.path.dirname(os.path.dirname(__file__))
@@ -427,11 +429,24 @@ def test_a_result_lists_its_warnings():
     from spinekit.core.task import Keyframe, Task
 
     task = Task("bend", 3, 1.0, 70.0, 1.68, (Keyframe(0.0, (("flexion", 0.69),)), Keyframe(1.0, (("flexion", 0.69),))))
-    res = run_study(SMALL, task)
+    with pytest.warns(spinekit.SpinekitWarning) as caught:
+        res = run_study(SMALL, task)
     codes = [d.code for d in res.warnings]
     every = [d for f in res.frames for d in f.diagnostics if d.code == "R506"]
     assert codes.count("T409") == 1 and len(every) == 3 and codes.count("R506") == 3
     assert all(d.severity == "warning" for d in res.warnings)
+    # a script or notebook is told, once per study, with the counts and the first warning
+    (w,) = caught
+    assert str(w.message) == (f"task 'bend' on model 'lumbar_small': 4 warnings (T409, R506 ×3), in "
+                              f"StudyResult.warnings; the first: {res.warnings[0]}")
+    assert w.filename == __file__  # it points at the caller's line, not into spinekit
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        run_study(SMALL, task, warn=False)  # spinekit run and batch print or record them instead
+        quiet = run_study(SMALL, Task("still", postures=(Keyframe(0.0, (("flexion", 0.1),)),)))  # none: silent
+    assert not quiet.warnings
 
 
 def test_run_study_checks_its_settings():
@@ -479,3 +494,16 @@ def test_settings_per_element_scale_and_case():
     kept = run_study(SMALL, task, solver="fdk:restart=false,partition=false,jacobian=elastic",
                      settings={"fdk_max_iterations": 1, "on_nonconvergence": " WARN"})
     assert not kept.converged and kept.settings["on_nonconvergence"] == "warn"
+
+
+def test_run_and_batch_print_warnings_without_python_warnings(tmp_path, capsys):
+    """`spinekit run` prints the diagnostics itself (and batch records them): no SpinekitWarning
+    besides, which a warnings filter set to "error" would turn into a failed run."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert main(["run", SMALL, os.path.join(TASKS, "standing.xml"), "-o", str(tmp_path / "o"), "--solver", "rigid"]) == 0
+        assert main(["batch", SMALL, os.path.join(TASKS, "standing.xml"), "-o", str(tmp_path / "b"),
+                     "--solver", "rigid"]) == 0
+    assert capsys.readouterr().err.count(": T409: ") == 1  # said by run; batch records it in the run's manifest

@@ -75,7 +75,7 @@ def run(args) -> int:
             print(str(d), file=sys.stderr)
     t0 = time.perf_counter()
     try:
-        result = run_study(model, task, criterion=criterion, solver=solver, settings=settings)
+        result = run_study(model, task, criterion=criterion, solver=solver, settings=settings, warn=False)
     except SpinekitError as exc:
         write_failure(args.output, exc, criterion=criterion.spec(), solver=solver.spec(), model=model, task=task,
                       settings=settings, wall_time=time.perf_counter() - t0)

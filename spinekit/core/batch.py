@@ -938,7 +938,7 @@ def run_one(run: Run, outdir: str, fault: str = "", batch: str = "") -> dict:
         model = _cached_model(run.model_path)
         solver = _cached_plugin(_SOLVERS, "solvers", run.solver)
         crit = _cached_plugin(_CRITERIA, "criteria", run.criterion)
-        result = run_study(model, run.task, criterion=crit, solver=solver, settings=dict(run.settings))
+        result = run_study(model, run.task, criterion=crit, solver=solver, settings=dict(run.settings), warn=False)
         if "kill-after" in faults and _STARTED > int(faults["kill-after"]):
             from spinekit.core.results import OutputFolder
 

@@ -53,6 +53,13 @@ def _one_line(text: str) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
+class SpinekitWarning(UserWarning):
+    """Emitted by `spinekit.core.study.run_study` (once per study) when its frames have warning
+    diagnostics, so that a script or notebook sees them; the diagnostics themselves are in
+    ``StudyResult.warnings``. ``warnings.simplefilter("error", SpinekitWarning)`` makes them
+    errors; the CLI prints the diagnostics instead."""
+
+
 class SpinekitError(Exception):
     """Raised with all diagnostics collected so far; ``str()`` gives one line per problem."""
 

@@ -597,7 +597,8 @@ def frame_result(model: Model, k: int, t: float, solution, solver: str = "") -> 
 
 
 def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid", settings: Mapping | None = None,
-              progress: Callable[[int, int], None] | None = None, scale: bool = True) -> StudyResult:
+              progress: Callable[[int, int], None] | None = None, scale: bool = True,
+              warn: bool = True) -> StudyResult:
     """Run ``task`` on ``model``: every frame through the solver and criterion given — registry
     specs such as "polynomial:p=3", "fdk", plugin instances (validated) or plugin classes (made
     with their defaults). ``model`` and ``task`` may also be file paths. The default solver here is
@@ -605,7 +606,9 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
     are checked first (`check_settings`: keys the solver does not read are F603). Raises
     SpinekitError on bad input or a frame that cannot be solved; a frame that does not converge is
     an error unless ``settings["on_nonconvergence"] == "warn"`` (then it is recorded in the
-    diagnostics)."""
+    diagnostics). ``warn``: a study with warning diagnostics emits one `SpinekitWarning` saying
+    how many of which codes (they are in ``StudyResult.warnings``); `spinekit run` and `batch`,
+    which print or record them, pass False."""
     from spinekit.core import registry
     from spinekit.core.paths import DegeneratePathError
 
@@ -664,9 +667,28 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
         previous = sol
         if progress:
             progress(k + 1, len(times))
-    return StudyResult(model, task, frames, crit.spec(), solv.spec(), settings, time.perf_counter() - t0,
-                       unscaled_hash, _params(crit), _params(solv),
-                       {"criterion": _provenance("criteria", crit), "solver": _provenance("solvers", solv)})
+    result = StudyResult(model, task, frames, crit.spec(), solv.spec(), settings, time.perf_counter() - t0,
+                         unscaled_hash, _params(crit), _params(solv),
+                         {"criterion": _provenance("criteria", crit), "solver": _provenance("solvers", solv)})
+    if warn and result.warnings:
+        _warn(result)
+    return result
+
+
+def _warn(result: StudyResult) -> None:
+    """One `SpinekitWarning` for the study: how many warnings of each code, and the first."""
+    import warnings
+
+    from spinekit.core.errors import SpinekitWarning
+
+    found = result.warnings
+    counts: dict[str, int] = {}
+    for d in found:
+        counts[d.code] = counts.get(d.code, 0) + 1
+    codes = ", ".join(f"{c} ×{n}" if n > 1 else c for c, n in counts.items())
+    warnings.warn(f"task '{result.task.name}' on model '{result.model.name}': {len(found)} warning"
+                  f"{'s' if len(found) > 1 else ''} ({codes}), in StudyResult.warnings; the first: {found[0]}",
+                  SpinekitWarning, stacklevel=3)
 
 
 def _params(plugin) -> dict:
