@@ -8,7 +8,7 @@ import pytest
 import spinekit
 from spinekit.core import registry
 from spinekit.core.study import FrameInput, run_study
-from spinekit.plugins.solvers.contact import contact_columns
+from spinekit.core.contacts import contact_columns
 
 # a lever on a hinge about z at the origin, its rotation driven (no motor); a load at the tip;
 # a muscle that lifts it, one that pulls it down; a contact stop under x = 0.2 m

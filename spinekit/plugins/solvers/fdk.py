@@ -310,7 +310,7 @@ class FDKSolver(RigidSolver):
     def _recruit(self, model, eq, state, frame, criterion):
         """(RecruitmentResult, ContactColumns or None, diagnostics)."""
         if self.contacts and model.contacts:
-            from spinekit.plugins.solvers.contact import recruit_with_contacts
+            from spinekit.core.contacts import recruit_with_contacts
 
             return recruit_with_contacts(self, model, eq, state, frame, criterion)
         return self.recruit(eq, frame, criterion), None, ()
@@ -352,7 +352,7 @@ class FDKSolver(RigidSolver):
         if prob.n_reserves:
             fixed = fixed + prob.reserve_matrix @ (rec.reserves / prob.reserve_strength)
         if ev.cc is not None and len(ev.cc.names):
-            from spinekit.plugins.solvers.contact import contact_set
+            from spinekit.core.contacts import contact_set
 
             cs = contact_set(model)
             lam = np.asarray(rec.reactions[ev.k_reactions:ev.k_reactions + len(ev.cc.names)], float)
@@ -1081,7 +1081,7 @@ class FDKSolver(RigidSolver):
 
     def _solution(self, model, frame, meas, cfg, ev, converged, its, inner, history, diags):
         disp = dict(zip(meas.names, map(float, ev.m)))
-        from spinekit.plugins.solvers.contact import consistent_equilibrium
+        from spinekit.core.contacts import consistent_equilibrium
 
         extra = {"state": ev.state, "elastic": ev.el,
                  "equilibrium": consistent_equilibrium(ev.eq, ev.rec.problem, self._kinds(meas)),
@@ -1094,7 +1094,7 @@ class FDKSolver(RigidSolver):
             if all(nm in pm for nm in meas.names):
                 extra["fdk_previous"] = (prev.extra["fdk_time"], np.array([pm[nm] for nm in meas.names]))
         if ev.cc is not None:
-            from spinekit.plugins.solvers.contact import contact_extra
+            from spinekit.core.contacts import contact_extra
 
             extra.update(contact_extra(ev.cc, ev.rec, ev.k_reactions))
         residual = float(np.max(np.abs(ev.r), initial=0.0))

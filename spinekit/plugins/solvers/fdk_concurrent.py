@@ -97,7 +97,7 @@ class ConcurrentFDKSolver(FDKSolver):
         C = sp.csc_array(sp.hstack([Cr, G], format="csc"))
         names = tuple(nm for nm, k in zip(eq.reaction_names, keep) if k) + tuple(meas.names)
         if self.contacts and model.contacts:
-            from spinekit.plugins.solvers.contact import recruit_with_contacts
+            from spinekit.core.contacts import recruit_with_contacts
 
             rec, cc, diags = recruit_with_contacts(self, model, eq, state, frame, criterion,
                                                    C_reaction=C, reaction_names=names)
