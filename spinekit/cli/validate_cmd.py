@@ -36,7 +36,8 @@ def _runs_within_limits(planned, say) -> bool:
             continue
         postures.setdefault((r.model_path, repr(r.task)), (scaled, r.task, []))[2].append(r.name)
     for scaled, task, names in postures.values():
-        suffix = f" (run {names[0]})" if len(names) == 1 else f" (runs {', '.join(names)})"
+        more = f" and {len(names) - 5} more" if len(names) > 6 else ""
+        suffix = f" (run {names[0]})" if len(names) == 1 else f" (runs {', '.join(names[:5] if more else names)}{more})"
         for d in path_warnings(scaled, task):
             say(d, suffix)
     return ok

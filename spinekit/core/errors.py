@@ -22,7 +22,9 @@ def closest(name: str, choices) -> str | None:
     """The choice closest to ``name`` (one differing only in case first), None when none is close."""
     import difflib
 
-    choices = list(choices)
+    if not isinstance(name, str):
+        return None
+    choices = [c for c in choices if isinstance(c, str)]
     close = [c for c in choices if c.lower() == name.lower()] or difflib.get_close_matches(name, choices, n=1)
     return close[0] if close else None
 

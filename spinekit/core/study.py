@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spinekit.core.blas import BLAS_THREAD_VARS
-from spinekit.core.errors import Collector, Diagnostic, SpinekitError, did_you_mean
+from spinekit.core.errors import Collector, Diagnostic, SpinekitError, closest, did_you_mean
 from spinekit.core.model import MEASURES, Load, Model
 from spinekit.core.results import JointLoad, OutputFolder, csv_text, joint_load, json_text
 from spinekit.core.task import Task, check_task, variables as task_variables
@@ -363,7 +363,6 @@ def _setting_hint(key: str, declared, name: str) -> str:
     solver reads (``key`` itself when one does) and which solvers read it; then what ``name``
     reads."""
     from spinekit.core import registry
-    from spinekit.core.errors import closest
 
     readers: dict[str, frozenset] = {}
     for other in registry.names("solvers"):
