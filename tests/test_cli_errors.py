@@ -273,3 +273,64 @@ def test_small_input_problems_are_located_and_said_once(tmp_path, capsys):
     assert f"{task}:4: T401: two loads are named 'p' (the first at line 3); give each its own name" in err
     assert any(ln.startswith("--solver:0: P703: solver 'rigid': stiffness_scale must be a number in (0, 1000]")
                for ln in err), err
+
+
+def test_a_full_disk_or_read_only_folder_is_x009_not_a_bug(tmp_path, monkeypatch, capsys):
+    """A write the machine refuses (disk full, read-only, over quota) is X009 naming the file,
+    in `run`, in `batch` (the batch's own files) and in one run of a batch (its summary row);
+    it was U901, an internal error, and a crash log that could not be written either crashed
+    again with a traceback."""
+    import errno
+
+    import spinekit.core.batch as batch
+    import spinekit.core.results as results
+
+    def full(path, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr(results.OutputFolder, "write", lambda self, name, *a, **k: full(os.path.join(self.tmp, name)))
+    assert main(["run", SMALL, TASK, "-o", str(tmp_path / "o"), "--solver", "rigid", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert err.endswith(": X009: cannot write: No space left on device\n") and err.count("\n") == 1, err
+    assert "U901" not in err and "joint_loads.csv:0: X009" in err
+    out = tmp_path / "b"
+    assert main(["batch", SMALL, TASK, "-o", str(out), "--solver", "rigid", "-q"]) == 1  # its runs fail
+    (row,) = _summary_rows(out / "summary.csv")
+    assert row["status"] == "failed" and ": X009: cannot write: No space left on device" in row["error"], row
+    monkeypatch.setattr(batch, "atomic_write", full)  # now the batch's own summary cannot be written
+    assert main(["batch", SMALL, TASK, "-o", str(tmp_path / "b2"), "--solver", "rigid", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert err.strip().endswith("X009: cannot write: No space left on device") and "Traceback" not in err, err
+
+
+def test_a_crash_log_that_cannot_be_written_in_the_folder_goes_to_a_temporary_file(tmp_path, monkeypatch, capsys):
+    import builtins
+
+    import spinekit.cli.main as cli_main
+    import spinekit.core.study as study
+
+    def boom(*a, **k):
+        raise ZeroDivisionError("simulated bug")
+
+    def refuse(path, *a, **k):
+        if str(path).endswith("spinekit-crash.log"):
+            raise PermissionError(13, "Permission denied", str(path))
+        return builtins.open(path, *a, **k)
+
+    monkeypatch.setattr(study, "run_study", boom)
+    monkeypatch.setattr(cli_main, "open", refuse, raising=False)
+    out = tmp_path / "o"
+    out.mkdir()
+    assert main(["run", SMALL, TASK, "-o", str(out), "--solver", "rigid"]) == 1
+    err = capsys.readouterr().err
+    log = err.rsplit("log ", 1)[1].strip()
+    assert "U901" in err and "Traceback" not in err and not log.startswith(str(out))
+    assert "ZeroDivisionError" in builtins.open(log).read()
+    os.remove(log)
+
+
+def _summary_rows(path):
+    import csv
+
+    with open(path) as fh:
+        return list(csv.DictReader(fh))

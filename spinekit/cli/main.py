@@ -129,23 +129,44 @@ def guarded(fn, args) -> int:
         return 130
     except BrokenPipeError:
         return 0
-    except Exception:  # noqa: BLE001 - last-resort guard, the traceback goes to a file
-        out = str(getattr(args, "output", None) or "")
-        from spinekit.core.results import CRASH_LOG, OUTPUT_MARKS
+    except Exception as exc:  # noqa: BLE001 - last-resort guard, the traceback goes to a file
+        from spinekit.core.errors import write_refused
 
-        if out and os.path.isdir(out) and not any(os.path.exists(os.path.join(out, m)) for m in OUTPUT_MARKS):
-            path = os.path.join(out, CRASH_LOG)
-            fh = open(path, "w", encoding="utf-8")
-        else:  # no output folder, or one holding an earlier run that must stay as it was
-            fd, path = tempfile.mkstemp(prefix="spinekit-crash-", suffix=".log")
-            fh = os.fdopen(fd, "w", encoding="utf-8")
-        with fh:
-            traceback.print_exc(file=fh)
-        print(f"spinekit: U901: internal error; please report it with the log {path}", file=sys.stderr)
+        refused = write_refused(exc)  # a full disk or a read-only folder is the machine's, not a bug
+        if refused is not None:
+            print(str(refused), file=sys.stderr)
+            return 1
+        path = _crash_log(str(getattr(args, "output", None) or ""))
+        where = f" with the log {path}" if path else " (no log: nowhere to write it)"
+        print(f"spinekit: U901: internal error; please report it{where}", file=sys.stderr)
         return 1
     finally:
         if old is not None:
             signal.signal(signal.SIGTERM, old)
+
+
+def _crash_log(out: str) -> str:
+    """Write the traceback being handled to OUT/spinekit-crash.log (an output folder holding no
+    earlier run) or else to a temporary file; the path, or "" when neither can be written."""
+    from spinekit.core.results import CRASH_LOG, OUTPUT_MARKS
+
+    candidates = []
+    if out and os.path.isdir(out) and not any(os.path.exists(os.path.join(out, m)) for m in OUTPUT_MARKS):
+        candidates.append(os.path.join(out, CRASH_LOG))
+    candidates.append("")  # a temporary file
+    for path in candidates:
+        try:
+            if path:
+                fh = open(path, "w", encoding="utf-8")
+            else:
+                fd, path = tempfile.mkstemp(prefix="spinekit-crash-", suffix=".log")
+                fh = os.fdopen(fd, "w", encoding="utf-8")
+            with fh:
+                traceback.print_exc(file=fh)
+            return path
+        except OSError:
+            continue
+    return ""
 
 
 if __name__ == "__main__":

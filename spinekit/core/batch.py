@@ -959,9 +959,13 @@ def run_one(run: Run, outdir: str, fault: str = "", batch: str = "") -> dict:
 
         from spinekit.core.results import CRASH_LOG
 
-        diag = Diagnostic(run.name, 0, "U901", _one_line(f"internal error: {type(exc).__name__}: {exc}; please "
-                                                         f"report it with the log {run.name}/{CRASH_LOG}"))
-        row.update(status="failed", error=f"{diag.code}: {diag.message}")  # the run column names the run
+        from spinekit.core.errors import write_refused
+
+        diag = write_refused(exc) or Diagnostic(
+            run.name, 0, "U901", _one_line(f"internal error: {type(exc).__name__}: {exc}; please "
+                                           f"report it with the log {run.name}/{CRASH_LOG}"))
+        # the run column names the run; a refused write names its file
+        row.update(status="failed", error=f"{diag.code}: {diag.message}" if diag.code == "U901" else str(diag))
         _record_failure(write_failure, folder, SpinekitError(diag), run, model, time.perf_counter() - t0,
                         traceback.format_exc(), batch)
     row["wall_time_s"] = time.perf_counter() - t0
@@ -1141,7 +1145,7 @@ class BatchResult:
         status, model, task, criterion, solver, the grid parameters under their summary.csv
         names (``flexion_deg``: deg, kg, m as given; a criterion or solver in the grid is the
         ``criterion``/``solver`` value), the outputs (`OUTPUT_COLUMNS`: frames, N, MPa, activity,
-        residual; None where not computed), wall time (s), error. For comparing runs in a script
+        ``converged`` a bool, residual; None where not computed), wall time (s), error. For comparing runs in a script
         without reading summary.csv back."""
         out = []
         for i in sorted(self.rows):
@@ -1151,6 +1155,8 @@ class BatchResult:
             for c in self.plan.columns:
                 rec.setdefault(summary_column(c), run.parameters.get(c))
             rec.update({c: None if row.get(c) in (None, "") else row.get(c) for c in OUTPUT_COLUMNS})
+            if isinstance(rec["converged"], str):  # summary.csv's true/false
+                rec["converged"] = {"true": True, "false": False}.get(rec["converged"].lower())
             rec["wall_time_s"] = None if row.get("wall_time_s") in (None, "") else float(row["wall_time_s"])
             rec["error"] = row.get("error", "")
             out.append(rec)

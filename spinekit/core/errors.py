@@ -55,6 +55,18 @@ def _one_line(text: str) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
+def write_refused(exc: BaseException) -> Diagnostic | None:
+    """X009 for an OSError that says the disk or the folder refuses a write (full, over quota,
+    read-only, no permission), naming the file; None for any other exception (a bug)."""
+    import errno
+
+    codes = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, getattr(errno, "EDQUOT", errno.ENOSPC)}
+    if not isinstance(exc, OSError) or exc.errno not in codes:
+        return None
+    where = exc.filename if isinstance(exc.filename, str) and exc.filename else "<output>"
+    return Diagnostic(where, 0, "X009", f"cannot write: {exc.strerror or exc}")
+
+
 class SpinekitWarning(UserWarning):
     """Emitted by `spinekit.core.study.run_study` (once per study) when its frames have warning
     diagnostics, so that a script or notebook sees them; the diagnostics themselves are in
