@@ -138,6 +138,15 @@ def test_study_schema_and_files(tmp_path):
     with pytest.raises(SpinekitError) as e:
         batch.load_study(conflict)
     assert _codes(e) == ["Y403"]
+    # a schema-version spinekit does not read is X008 as in a model file (the study ran)
+    _task(tmp_path / "t.xml", "t")
+    future = tmp_path / "v2.xml"
+    future.write_text(open(_study(tmp_path / "v1.xml", "", tasks=["t.xml"])).read()
+                      .replace('<study name="s">', '<study name="s" schema-version="2">'))
+    batch.load_study(tmp_path / "v1.xml")
+    with pytest.raises(SpinekitError) as e:
+        batch.load_study(future)
+    assert _codes(e) == ["X008"] and "schema-version '2' is not supported (supported: 1)" in str(e.value)
 
 
 def test_study_globs_resolve_relative_to_the_study(tmp_path):

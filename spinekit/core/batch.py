@@ -392,7 +392,7 @@ def load_study(path, *, strict: bool = True) -> Study:
     Y4xx). Model and task files are resolved relative to the study file, not yet loaded. With
     ``strict=False`` the grid's problems (Y4xx) are kept in `Study.problems` for `plan`, which
     reports them with its own (plugin specs P70x, parameters that do not apply Y404)."""
-    from spinekit.core.xmlio import read_xml, schema_check
+    from spinekit.core.xmlio import check_schema_version, read_xml, schema_check
 
     path = os.fspath(path)
     col = Collector(path)
@@ -400,6 +400,7 @@ def load_study(path, *, strict: bool = True) -> Study:
     if root is None:
         col.raise_if_errors()
     schema_check(root, "study.xsd", col)
+    check_schema_version(root, col)
     col.raise_if_errors()
     base = os.path.dirname(os.path.abspath(path))
     models: list[str] = []

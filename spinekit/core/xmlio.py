@@ -363,14 +363,19 @@ def load_model(path) -> Model:
     return model
 
 
+def check_schema_version(root, col: Collector) -> None:
+    """X008 for a root element (model, study) whose ``schema-version`` spinekit does not read."""
+    version = root.get("schema-version", "1")
+    if version not in SCHEMA_VERSIONS:
+        col.add(root.sourceline, "X008", f"schema-version {version!r} is not supported (supported: {', '.join(SCHEMA_VERSIONS)})")
+
+
 def model_from_element(root, col: Collector, source: str = "") -> Model | None:
     """The `Model` of a parsed ``<model>`` element (XSD-checked, then each element read by its
     ``_read_*`` function below, then the semantic checks of `checks.check_model`); problems go to
     ``col``."""
     schema_check(root, "model.xsd", col)
-    version = root.get("schema-version", "1")
-    if version not in SCHEMA_VERSIONS:
-        col.add(root.sourceline, "X008", f"schema-version {version!r} is not supported (supported: {', '.join(SCHEMA_VERSIONS)})")
+    check_schema_version(root, col)
     units = root.find("units")
     length, angle = 1.0, 1.0
     if units is not None:
