@@ -363,11 +363,13 @@ def load_model(path) -> Model:
     return model
 
 
-def check_schema_version(root, col: Collector) -> None:
-    """X008 for a root element (model, study) whose ``schema-version`` spinekit does not read."""
+def check_schema_version(root, col: Collector) -> str:
+    """A root element's (model, study) ``schema-version`` ("1" when not given); X008 when
+    spinekit does not read it."""
     version = root.get("schema-version", "1")
     if version not in SCHEMA_VERSIONS:
         col.add(root.sourceline, "X008", f"schema-version {version!r} is not supported (supported: {', '.join(SCHEMA_VERSIONS)})")
+    return version
 
 
 def model_from_element(root, col: Collector, source: str = "") -> Model | None:
@@ -375,7 +377,7 @@ def model_from_element(root, col: Collector, source: str = "") -> Model | None:
     ``_read_*`` function below, then the semantic checks of `checks.check_model`); problems go to
     ``col``."""
     schema_check(root, "model.xsd", col)
-    check_schema_version(root, col)
+    version = check_schema_version(root, col)
     units = root.find("units")
     length, angle = 1.0, 1.0
     if units is not None:
