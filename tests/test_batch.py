@@ -11,6 +11,8 @@ import time
 
 import pytest
 
+import spinekit
+
 from spinekit.core import batch
 from spinekit.core.errors import Collector, SpinekitError
 from spinekit.cli.main import main
@@ -213,6 +215,14 @@ def test_plan_checks_plugin_specs_and_duplicates(tmp_path):
     assert len(p.runs) == 2 and [r.criterion for r in p.runs] == ["polynomial:p=2.0", "polynomial"]
     p = batch.plan(batch.study_from_args(MODEL, [task], ["subject-mass=60|80"]), solver="rigid")
     assert [w.code for w in p.warnings] == ["Y404"]  # lumbar_small has no reference subject
+    # a posture parameter no driver of the model uses, and an argument spec the grid replaces
+    # in every run: the runs' loads were identical, without a word at plan time
+    p = batch.plan(batch.study_from_args(MODEL, [task], ["pelvis-tilt=0|10", "criterion=polynomial|minmax"]),
+                   criterion="minmax", solver="rigid")
+    assert [(w.file, w.line, w.code) for w in p.warnings] == [("--grid", 1, "Y404"), ("--criterion", 0, "Y404")]
+    assert "model 'lumbar_small' (lumbar_small.xml) has no driver that uses pelvis-tilt" in p.warnings[0].message
+    assert p.warnings[1].message.startswith("--criterion minmax is not used: the grid parameter 'criterion' (--grid:2)")
+    assert not batch.plan(batch.study_from_args(MODEL, [task], ["flexion=0|10"]), solver="rigid").warnings
     with pytest.raises(SpinekitError) as e:
         batch.study_from_args(MODEL, [task], ["flexion"])
     assert _codes(e) == ["Y401"]
@@ -309,7 +319,11 @@ def test_the_dask_dashboard_is_announced(tmp_path, capsys):
     assert main(["batch", MODEL, task, "-o", str(tmp_path / "on"), "--solver", "rigid",
                  "--executor", "dask:workers=1,dashboard=true", "-q"]) == 0
     err = capsys.readouterr().err
-    assert re.search(r"^spinekit batch: dask dashboard at http://\S+:\d+/status$", err, re.M), err
+    import importlib.util
+
+    # without bokeh the page has no plots: said beside the address
+    note = "" if importlib.util.find_spec("bokeh") else re.escape(" (it needs bokeh>=3.1, not installed: pip install bokeh)")
+    assert re.search(r"^spinekit batch: dask dashboard at http://\S+:\d+/status" + note + "$", err, re.M), err
     assert main(["batch", MODEL, task, "-o", str(tmp_path / "off"), "--solver", "rigid",
                  "--executor", "dask:workers=1", "-q"]) == 0
     assert "dashboard" not in capsys.readouterr().err
@@ -892,9 +906,10 @@ def test_a_run_with_other_options_is_run_again(tmp_path, capsys):
     assert main(args + ["--dry-run"]) == 0
     cap = capsys.readouterr()
     listed = dict(ln.split("\t") for ln in cap.out.strip().splitlines())
-    assert listed[mm.name] == "done with other options: criterion slack 1e-05 → 0.001 (to run again)"
+    assert listed[mm.name] == "done, but criterion slack 1e-05 → 0.001 (to run again)"
     assert sorted(listed.values()).count("done") == 1
-    assert "1 finished run(s) in" in cap.err and "(criterion slack 1e-05 → 0.001): they would run again" in cap.err
+    assert "1 finished run(s) in" in cap.err and "differ from the plan (criterion slack 1e-05 → 0.001): " \
+        "they would run again" in cap.err
     assert main(args) == 0
     cap = capsys.readouterr()
     assert "1 ok, 0 failed, 1 skipped" in cap.out and "running them again" in cap.err
@@ -908,6 +923,32 @@ def test_a_run_with_other_options_is_run_again(tmp_path, capsys):
     # an option the recorded run did not have yet (a plugin's new option) changes nothing
     man["criterion_options"] = {k: v for k, v in mm.criterion_options if k != "slack"}
     assert batch.option_changes(mm, man) == []
+
+
+def test_a_damaged_run_folder_or_another_spinekit_version_is_run_again(tmp_path, capsys):
+    """A finished run whose folder lost a table (it was skipped, with blank loads in the summary)
+    or whose manifest names another spinekit version (one summary would mix versions) is run
+    again; --dry-run says why."""
+    task = _task(tmp_path / "t.xml")
+    out = tmp_path / "out"
+    args = ["batch", MODEL, task, "-o", str(out), "--solver", "rigid", "--quiet", "--grid", "flexion=0|10"]
+    assert main(args) == 0
+    plan = batch.plan(batch.study_from_args(MODEL, [task], ["flexion=0|10"]), solver="rigid")
+    first, second = plan.runs
+    os.remove(out / first.name / "joint_loads.csv")
+    man_path = out / second.name / "manifest.json"
+    man = json.loads(man_path.read_text())
+    man["versions"]["spinekit"] = "0.0.1"
+    man_path.write_text(json.dumps(man))
+    capsys.readouterr()
+    assert main(args + ["--dry-run"]) == 0
+    listed = dict(ln.split("\t") for ln in capsys.readouterr().out.strip().splitlines())
+    assert listed[first.name] == "done, but joint_loads.csv missing (to run again)"
+    assert listed[second.name] == f"done, but spinekit 0.0.1 → {spinekit.__version__} (to run again)"
+    assert main(args) == 0
+    assert "2 ok, 0 failed, 0 skipped" in capsys.readouterr().out
+    assert (out / first.name / "joint_loads.csv").exists()
+    assert [batch.folder_status(r, out)[0] for r in plan.runs] == ["ok", "ok"]
 
 
 def test_a_dead_worker_leaves_an_honest_summary(tmp_path):
@@ -1117,3 +1158,26 @@ def test_batch_records_are_the_summary_with_python_values(six):
         # a bool: summary.csv's 'false' would pass `if rec["converged"]`
         assert rec["converged"] is True and row["converged"] == "true" and isinstance(rec["frames"], int)
     assert sorted({r["flexion_deg"] for r in recs}) == [0, 10, 20]
+
+
+def test_dask_options_that_would_crash_the_cluster_are_said_first(monkeypatch):
+    """A memory_limit dask cannot read was accepted by --dry-run and crashed the run as U901
+    (ValueError inside LocalCluster); a scheduler 'address' that is not one (ValueError from
+    the Client) was U901 too. Both are now plugin errors, the first before anything runs."""
+    from spinekit.core import registry
+    from spinekit.plugins.executors import dask as dask_executor
+
+    for ok in ("auto", "4GB", "2 GiB", "0", "0.5"):
+        assert registry.executor(f"dask:memory_limit={ok}").memory_limit == ok
+    dask_executor.DaskExecutor(memory_limit=2_000_000_000).validate()
+    with pytest.raises(SpinekitError) as e:
+        registry.executor("dask:memory_limit=lots")
+    assert _codes(e) == ["P703"] and "memory_limit must be 'auto'" in str(e.value) and "'lots'" in str(e.value)
+
+    def client(address, timeout=None):
+        raise ValueError(f"invalid literal for int() with base 10: {address.rsplit(':', 1)[1]!r}")
+
+    monkeypatch.setattr(dask_executor, "_import_distributed", lambda: (client, None, None))
+    with pytest.raises(SpinekitError) as e:
+        registry.executor("dask:scheduler=notanaddress:xx").client()
+    assert _codes(e) == ["P706"] and "notanaddress:xx" in str(e.value)

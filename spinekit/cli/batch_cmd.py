@@ -85,6 +85,7 @@ def _executor(args):
 
 
 def run(args) -> int:
+    import os
     import sys
 
     from spinekit.core import batch
@@ -130,14 +131,14 @@ def run(args) -> int:
     for r, (status, man) in zip(plan.runs, statuses):
         label = labels.get(status, "to run")
         if status == "stale":
-            changes = batch.option_changes(r, man)
+            changes = batch.run_changes(r, man, os.path.join(args.output, r.name))
             stale.append(changes)
-            label = f"done with other options: {'; '.join(changes)} (to run again)"
+            label = f"done, but {'; '.join(changes)} (to run again)"
         if args.dry_run:
             print(f"{r.name}\t{'to run' if args.force else label}")
     if stale and not args.force:
         seen = sorted({c for ch in stale for c in ch})
-        print(f"spinekit batch: {len(stale)} finished run(s) in {args.output} recorded other option values "
+        print(f"spinekit batch: {len(stale)} finished run(s) in {args.output} differ from the plan "
               f"({'; '.join(seen[:3])}{' …' if len(seen) > 3 else ''}): "
               + ("they would run again" if args.dry_run else "running them again"), file=sys.stderr)
     if args.dry_run:
@@ -192,7 +193,11 @@ def run(args) -> int:
         link = getattr(executor, "dashboard_link", None)  # dask:dashboard=true (or a cluster's)
         link = link() if callable(link) else ""
         if link:
-            print(f"spinekit batch: dask dashboard at {link}", file=sys.stderr, flush=True)
+            import importlib.util
+
+            # distributed serves the page without its plots unless bokeh is installed
+            missing = "" if importlib.util.find_spec("bokeh") else " (it needs bokeh>=3.1, not installed: pip install bokeh)"
+            print(f"spinekit batch: dask dashboard at {link}{missing}", file=sys.stderr, flush=True)
         if on_start is not None:
             on_start(total, skipped)
 

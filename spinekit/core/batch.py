@@ -769,6 +769,17 @@ def plan(study: Study, *, criterion: str | None = None, solver: str | None = Non
             if m.reference_mass is None:
                 col.add(*at(subject, study.source), "Y404", f"model '{m.name}' ({os.path.basename(p)}) has no "
                         "reference subject: subject-mass and subject-height do not change its runs", "warning")
+    posture = [n for n in POSTURE_PARAMS if n in where]
+    if posture:
+        from spinekit.core.task import used_variables
+
+        for p, m in models.items():
+            used = used_variables(m)
+            for n in posture:
+                if n not in used:
+                    uses = f"its drivers use {', '.join(used)}" if used else "no driver couples to a task variable"
+                    col.add(*where[n], "Y404", f"model '{m.name}' ({os.path.basename(p)}) has no driver that "
+                            f"uses {n} ({uses}): the grid's {n} values do not change its runs", "warning")
     levels = [f.rows for f in study.factors]
     runs: list[Run] = []
     by_name: dict[str, Run] = {}
@@ -832,6 +843,10 @@ def plan(study: Study, *, criterion: str | None = None, solver: str | None = Non
                 runs.append(run)
     for kind, own, line in (("criterion", study.criterion, study.criterion_line),
                             ("solver", study.solver, study.solver_line)):  # a study spec no run uses
+        given = criterion if kind == "criterion" else solver
+        if given is not None and kind in where and runs:  # nor an argument
+            col.add(f"--{kind}", 0, "Y404", f"--{kind} {given} is not used: the grid parameter '{kind}' "
+                    f"({where[kind][0]}:{where[kind][1]}) sets every run's {kind}", "warning")
         if own and origin[kind][0] != study.source:
             col.add(study.source, line, "Y404", f"<{kind} spec=\"{own}\"> is not used: --{kind} "
                     f"{defaults[kind]} replaces it", "warning")
@@ -1289,12 +1304,31 @@ def option_changes(run: Run, man: Mapping) -> list[str]:
     return out
 
 
+def run_changes(run: Run, man: Mapping, folder: str) -> list[str]:
+    """Why a finished run folder does not hold ``run`` as planned now: `option_changes`, another
+    spinekit version (``"spinekit 0.1.0 → 0.2.0"``), or tables of the run missing from the folder
+    (``"joint_loads.csv missing"``: a damaged folder); [] when it does."""
+    import spinekit
+    from spinekit.core.results import RUN_TABLES
+
+    out = option_changes(run, man)
+    versions = man.get("versions")
+    recorded = versions.get("spinekit") if isinstance(versions, dict) else None
+    if isinstance(recorded, str) and recorded != spinekit.__version__:
+        out.append(f"spinekit {recorded} → {spinekit.__version__}")
+    missing = [f for f in RUN_TABLES if not os.path.isfile(os.path.join(folder, f))]
+    if missing:
+        out.append(f"{', '.join(missing)} missing")
+    return out
+
+
 def folder_status(run: Run, outdir) -> tuple[str, dict]:
-    """`run_status` of ``run``'s folder in ``outdir``, with ``"stale"`` for a finished run whose
-    manifest records other criterion or solver option values than ``run`` has, or none (a
-    default changed since it ran: it is run again; `option_changes` says what differs)."""
-    status, man = run_status(os.path.join(os.fspath(outdir), run.name))
-    if status in DONE and option_changes(run, man):
+    """`run_status` of ``run``'s folder in ``outdir``, with ``"stale"`` for a finished run that
+    `run_changes` finds different from the plan (other criterion or solver option values, or
+    none recorded; another spinekit version; tables missing): it is run again."""
+    folder = os.path.join(os.fspath(outdir), run.name)
+    status, man = run_status(folder)
+    if status in DONE and run_changes(run, man, folder):
         return "stale", man
     return status, man
 

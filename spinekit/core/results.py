@@ -220,6 +220,8 @@ def _strict(o):
 #: what a folder spinekit may replace holds: a run's manifest.json or a comparison's
 #: summary.json, otherwise only files of these kinds and the per-task ``runs`` folder
 OUTPUT_MARKS = ("manifest.json", "summary.json")
+#: the tables every finished run folder holds beside its manifest (`study.run_files`)
+RUN_TABLES = ("joint_loads.csv", "muscles.csv", "joint_forces.csv", "measures.csv")
 _OUTPUT_SUFFIXES = (".csv", ".json", ".png")
 #: the traceback of a crash, which the CLI writes into an output folder holding no earlier run
 CRASH_LOG = "spinekit-crash.log"

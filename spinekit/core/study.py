@@ -27,7 +27,7 @@ import numpy as np
 from spinekit.core.blas import BLAS_THREAD_VARS
 from spinekit.core.errors import Collector, Diagnostic, SpinekitError, closest, did_you_mean
 from spinekit.core.model import MEASURES, Load, Model
-from spinekit.core.results import JointLoad, OutputFolder, csv_text, joint_load, json_text
+from spinekit.core.results import RUN_TABLES, JointLoad, OutputFolder, csv_text, joint_load, json_text
 from spinekit.core.task import Task, check_task, variables as task_variables
 
 
@@ -760,9 +760,8 @@ def run_files(result: StudyResult, parameters: Mapping | None = None, batch: str
         man["parameters"] = dict(parameters)
     if batch:
         man["batch"] = batch
-    return {"joint_loads.csv": joint_loads_table(result), "muscles.csv": muscles_table(result),
-            "joint_forces.csv": joint_forces_table(result), "measures.csv": measures_table(result),
-            "manifest.json": json_text(man)}
+    tables = (joint_loads_table, muscles_table, joint_forces_table, measures_table)  # results.RUN_TABLES
+    return {**{name: table(result) for name, table in zip(RUN_TABLES, tables)}, "manifest.json": json_text(man)}
 
 
 def write_outputs(result: StudyResult, outdir: str, *, extra: Callable[[str], object] | None = None,

@@ -39,6 +39,33 @@ def _import_distributed():
     return Client, LocalCluster, as_completed
 
 
+def _memory_limit_ok(value) -> bool:
+    """Whether dask's LocalCluster takes ``value`` as a per-worker memory limit ("auto", a
+    number of bytes or a fraction, a size string); checked with dask's parser when dask is
+    installed (without it the executor cannot start anyway: P705)."""
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, (int, float)):
+        return value >= 0
+    if not isinstance(value, str):
+        return False
+    if value.strip().lower() == "auto":
+        return True
+    try:
+        float(value)
+        return float(value) >= 0
+    except ValueError:
+        pass
+    try:
+        from dask.utils import parse_bytes
+    except ImportError:
+        return True
+    try:
+        return parse_bytes(value) >= 0
+    except (ValueError, TypeError):
+        return False
+
+
 class DaskExecutor(Executor):
     """dask.distributed: a LocalCluster of single-threaded worker processes, or a scheduler address."""
 
@@ -59,6 +86,9 @@ class DaskExecutor(Executor):
         problems.attempt(check_worker_options, "dask", self.workers, self.blas_threads, source)
         problems.check(not (self.scheduler and self.workers), "executor 'dask': give workers (a LocalCluster) or "
                                                               "scheduler (an existing cluster), not both")
+        problems.check(_memory_limit_ok(self.memory_limit), f"executor 'dask': memory_limit must be 'auto', 0 (no "
+                       f"limit), a number of bytes, a fraction of the memory (0.5) or a size like 4GB, got "
+                       f"{self.memory_limit!r}")
         problems.raise_if_any()
 
     # -- lifecycle -----------------------------------------------------------------------------
@@ -72,7 +102,7 @@ class DaskExecutor(Executor):
         if self.scheduler:
             try:
                 c = Client(self.scheduler, timeout="10s")
-            except OSError as exc:
+            except (OSError, ValueError, TypeError) as exc:  # unreachable, or not an address
                 raise SpinekitError(Diagnostic("--scheduler", 0, "P706", f"cannot connect to the dask scheduler "
                                                f"{self.scheduler}: {exc}")) from None
             self.__dict__["_client"] = c
