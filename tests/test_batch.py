@@ -1072,6 +1072,9 @@ def test_sigterm_ends_a_batch_like_ctrl_c(tmp_path):
     if p.returncode == 0:
         pytest.skip("the batch finished before the signal")
     assert p.returncode == 143 and "spinekit: terminated" in err and "Traceback" not in err, err
+    # what to do next: the summary has what finished, the same command resumes
+    assert f"spinekit batch: stopped; {out / 'summary.csv'} lists the runs finished so far, and the same " \
+           "command resumes" in err, err
     rows = _read(out / "summary.csv")
     done = sorted(e for e in os.listdir(out) if os.path.isdir(out / e) and not e.startswith("."))
     assert sorted(r["run"] for r in rows if r["status"] == "ok") == done and len(rows) >= 2
@@ -1181,3 +1184,42 @@ def test_dask_options_that_would_crash_the_cluster_are_said_first(monkeypatch):
     with pytest.raises(SpinekitError) as e:
         registry.executor("dask:scheduler=notanaddress:xx").client()
     assert _codes(e) == ["P706"] and "notanaddress:xx" in str(e.value)
+
+
+def test_dry_run_counts_the_plan_and_sees_a_running_batch(tmp_path, capsys):
+    """--dry-run ends with what a batch would do (it said only 'N run(s)'), and warns when
+    another batch holds the folder now (it listed runs 'to run' that batch was writing; a
+    batch started then stops with Y409). It writes nothing: no lock file is made."""
+    task = _task(tmp_path / "t.xml")
+    out = tmp_path / "out"
+    args = ["batch", MODEL, task, "-o", str(out), "--solver", "rigid", "--quiet"]
+    assert main(args + ["--grid", "flexion=0|10"]) == 0
+    capsys.readouterr()
+    assert main(args + ["--grid", "flexion=0|10|20", "--dry-run"]) == 0
+    err = capsys.readouterr().err
+    assert "3 run(s): 1 to run, 2 done" in err and "Y409" not in err
+    with batch._Lock(str(out)):  # a batch writing to the folder
+        assert main(args + ["--grid", "flexion=0|10|20", "--dry-run"]) == 0
+        err = capsys.readouterr().err
+        assert f"{out}:0: Y409: warning: another batch is writing to this output folder now" in err
+        assert main(args + ["--grid", "flexion=0|10|20"]) == 1  # as the warning says
+        assert ": Y409: another batch is writing to this output folder" in capsys.readouterr().err
+    fresh = tmp_path / "fresh"
+    assert main(["batch", MODEL, task, "-o", str(fresh), "--solver", "rigid", "--dry-run"]) == 0
+    assert not fresh.exists() and "1 run(s): 1 to run" in capsys.readouterr().err
+
+
+def test_a_script_without_a_main_guard_is_told_so(tmp_path):
+    """A script that starts a pooled batch at its top level: each spawned worker imports it and
+    started the batch again, met the parent's lock and said Y409 (another batch is writing),
+    which points the wrong way. It now says Y412, the guard it needs."""
+    task = _task(tmp_path / "t.xml")
+    script = tmp_path / "study.py"
+    script.write_text(f"""from spinekit.core import batch
+plan = batch.plan(batch.study_from_args({MODEL!r}, [{task!r}], ["flexion=0|10"]), solver="rigid")
+batch.run_batch(plan, {str(tmp_path / 'out')!r}, executor="local:workers=2")
+""")
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert f"{script}:0: Y412: run_batch was called again while a worker process imported this script: put " \
+           'the batch under `if __name__ == "__main__":`' in p.stderr, p.stderr[-3000:]
+    assert "Y409" not in p.stderr

@@ -142,7 +142,15 @@ def run(args) -> int:
               f"({'; '.join(seen[:3])}{' …' if len(seen) > 3 else ''}): "
               + ("they would run again" if args.dry_run else "running them again"), file=sys.stderr)
     if args.dry_run:
-        print(f"{len(plan.runs)} run(s)", file=sys.stderr)
+        counts = {"to run": 0, "done": 0, "failed (to retry)": 0, "to run again": 0}
+        for status, _ in statuses:
+            kind = "to run" if args.force else "done" if status in batch.DONE else "failed (to retry)" \
+                if status == "failed" else "to run again" if status == "stale" else "to run"
+            counts[kind] += 1
+        print(f"{len(plan.runs)} run(s): " + ", ".join(f"{n} {k}" for k, n in counts.items() if n), file=sys.stderr)
+        if batch.locked(args.output):
+            print(f"{args.output}:0: Y409: warning: another batch is writing to this output folder now: the "
+                  "statuses above may change, and a batch started now would stop", file=sys.stderr)
         return 0
 
     def done(counts):
@@ -205,6 +213,13 @@ def run(args) -> int:
         result = batch.run_batch(plan, args.output, executor=executor, force=args.force,
                                  chunk_size=args.chunk_size, on_run=on_run, on_start=started,
                                  close_executor=True)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the summary has what finished
+        if bar is not None:
+            bar.close()
+            bar = None
+        print(f"spinekit batch: stopped; {os.path.join(args.output, batch.SUMMARY)} lists the runs finished so "
+              "far, and the same command resumes (finished runs are skipped)", file=sys.stderr)
+        raise
     finally:
         if bar is not None:
             bar.close()

@@ -1205,6 +1205,23 @@ class _Lock:
             self.fh.close()
 
 
+def locked(outdir) -> bool:
+    """Whether a batch is writing to ``outdir`` now (it holds the lock); reads only, so
+    ``--dry-run`` can say it without writing."""
+    path = os.path.join(os.fspath(outdir), LOCK_FILE)
+    try:
+        import fcntl
+
+        with open(path) as fh:
+            try:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except OSError:
+                return True
+    except (ImportError, OSError):  # not POSIX, or no lock file: no batch has the folder
+        return False
+    return False
+
+
 def check_output(outdir, given: str | None = None) -> None:
     """X009 unless ``outdir`` is new, an empty folder (hidden files aside: a killed batch's lock
     and temporary files) or a batch folder spinekit wrote (its batch.json plan): a batch adds
@@ -1361,7 +1378,17 @@ def run_batch(plan_: Plan, outdir, *, executor: Any = "local", force: bool = Fal
     ``on_start(total, skipped)`` is called once the executor is ready (``total``: runs to do);
     ``on_run(row, counts, total)`` for every run finished or skipped. Returns a `BatchResult`;
     raises only for problems of the batch itself (X009 an output folder spinekit did not write,
-    `check_output`; Y409 output folder busy; executor plugin errors P7xx) and KeyboardInterrupt."""
+    `check_output`; Y409 output folder busy; executor plugin errors P7xx; Y412 called while a
+    worker process starts) and KeyboardInterrupt."""
+    import multiprocessing
+
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        # a spawned worker is importing the user's script, whose top level starts the batch
+        # again; without this it met the parent's lock (Y409) and every run failed
+        script = getattr(sys.modules.get("__mp_main__") or sys.modules.get("__main__"), "__file__", "") or "<script>"
+        raise SpinekitError(Diagnostic(script, 0, "Y412", "run_batch was called again while a worker process "
+                                       "imported this script: put the batch under `if __name__ == \"__main__\":` "
+                                       "(worker processes are started with spawn, which imports the script)"))
     t0 = time.perf_counter()
     outdir = os.path.abspath(os.fspath(outdir))
     if os.path.exists(outdir) and not os.path.isdir(outdir):
