@@ -223,6 +223,14 @@ def test_plan_checks_plugin_specs_and_duplicates(tmp_path):
     assert "model 'lumbar_small' (lumbar_small.xml) has no driver that uses pelvis-tilt" in p.warnings[0].message
     assert p.warnings[1].message.startswith("--criterion minmax is not used: the grid parameter 'criterion' (--grid:2)")
     assert not batch.plan(batch.study_from_args(MODEL, [task], ["flexion=0|10"]), solver="rigid").warnings
+    # a grid value replaces every keyframe's: a motion in that variable becomes still
+    motion = os.path.join(TASKS, "flexion_extension_dynamic.xml")
+    p = batch.plan(batch.study_from_args(MODEL, [motion, task], ["flexion=10"]), solver="rigid")
+    assert [(w.file, w.line, w.code) for w in p.warnings] == [("--grid", 1, "Y404")]
+    assert p.warnings[0].message == ("task 'flexion_extension_dynamic' (flexion_extension_dynamic.xml) moves in "
+                                     "flexion; the grid's flexion replaces that at every keyframe, so its runs "
+                                     "hold flexion still")
+    assert not batch.plan(batch.study_from_args(MODEL, [motion], ["stiffness-scale=2"]), solver="rigid").warnings
     with pytest.raises(SpinekitError) as e:
         batch.study_from_args(MODEL, [task], ["flexion"])
     assert _codes(e) == ["Y401"]

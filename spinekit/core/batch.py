@@ -780,6 +780,15 @@ def plan(study: Study, *, criterion: str | None = None, solver: str | None = Non
                     uses = f"its drivers use {', '.join(used)}" if used else "no driver couples to a task variable"
                     col.add(*where[n], "Y404", f"model '{m.name}' ({os.path.basename(p)}) has no driver that "
                             f"uses {n} ({uses}): the grid's {n} values do not change its runs", "warning")
+        for p, t in tasks.items():  # a grid value replaces every keyframe's: a motion in it becomes still
+            for n in posture:
+                drop = {"lumbar-flexion", "thoracic-flexion"} if n == "flexion" else \
+                    {"flexion"} if n in ("lumbar-flexion", "thoracic-flexion") else set()
+                moving = sorted({m for k in t.postures for m, _ in k.values if m in drop | {n}
+                                 and len({dict(kk.values).get(m) for kk in t.postures}) > 1})
+                if moving:
+                    col.add(*where[n], "Y404", f"task '{t.name}' ({os.path.basename(p)}) moves in {', '.join(moving)}; "
+                            f"the grid's {n} replaces that at every keyframe, so its runs hold {n} still", "warning")
     levels = [f.rows for f in study.factors]
     runs: list[Run] = []
     by_name: dict[str, Run] = {}
