@@ -503,7 +503,12 @@ def test_cli_study_file_dry_run_and_usage(tmp_path, capsys):
     assert cap.err.count("spinekit batch: [") == 4
     assert len(_read(tmp_path / "out" / "summary.csv")) == 4
     assert main(["batch", study, "-o", str(tmp_path / "o2"), "--scheduler", "tcp://127.0.0.1:1"]) == 1
-    assert ": Y410: --scheduler needs --executor dask" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert ": Y410: --scheduler needs --executor dask" in err and "P703" not in err  # said once, not twice
+    assert main(["batch", study, "-o", str(tmp_path / "o2"), "--executor", "dask", "--scheduler", "tcp://127.0.0.1:1",
+                 "--workers", "2"]) == 1
+    err = capsys.readouterr().err
+    assert err.count(", not both") == 1 and ": Y410: give --workers (a local Dask cluster) or --scheduler" in err
     assert main(["batch", MODEL, task, "-o", str(tmp_path / "o3"), "--grid", "flexion=0:10"]) == 1
     assert "--grid:1: Y401: parameter 'flexion': range '0:10' must be start:stop:step" in capsys.readouterr().err
 

@@ -64,11 +64,14 @@ def _executor(args):
         if args.workers < 1:
             usage("--workers", f"--workers {args.workers}: give a positive number of workers")
         extra["workers"] = str(args.workers)
+    said = set()  # options a Y410 is about: not given to the plugin as well (its P703 would say it again)
     if args.scheduler:
         if name is not None and name != "dask":
             usage("--scheduler", "--scheduler needs --executor dask")
+            said.add("scheduler")
         if args.workers is not None:
             usage("--scheduler", "give --workers (a local Dask cluster) or --scheduler (an existing one), not both")
+            said.add("scheduler")
         extra["scheduler"] = args.scheduler
     for key in sorted(set(given) & set(extra)):
         usage(f"--{key}", f"--{key} and the executor's {key} option are both given; give one of them")
@@ -77,7 +80,8 @@ def _executor(args):
         # through the registry: a third-party executor's missing `requires` is P705, a fault of its
         # constructor P702 naming it; an unknown name P701, said with the problems above
         if problems.diagnostics:
-            extra = {k: v for k, v in extra.items() if k not in given and not (k == "workers" and args.workers < 1)}
+            extra = {k: v for k, v in extra.items()
+                     if k not in given and k not in said and not (k == "workers" and args.workers < 1)}
         executor = problems.attempt(registry.get_registry().create, "executors", args.executor,
                                     source="--executor", extra=extra)
     problems.raise_if_any()
