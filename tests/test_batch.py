@@ -127,6 +127,7 @@ def test_a_parameter_given_twice_names_where_it_was_first(tmp_path):
 
 
 def test_study_schema_and_files(tmp_path):
+    _task(tmp_path / "t.xml", "t")
     bad = _study(tmp_path / "bad.xml", '<grid><parameter name="flexion" value="0"/></grid>', tasks=["t.xml"])
     with pytest.raises(SpinekitError) as e:
         batch.load_study(bad)
@@ -135,13 +136,20 @@ def test_study_schema_and_files(tmp_path):
     with pytest.raises(SpinekitError) as e:
         batch.load_study(nofile)
     assert _codes(e) == ["Y411"]
+    # a file that does not exist is said at the line naming it (X001 named only the file)
+    missing = _study(tmp_path / "m.xml", "", models=["nosuch.xml"], tasks=["t.xml", "gone.xml"])
+    with pytest.raises(SpinekitError) as e:
+        batch.load_study(missing)
+    assert [(d.line, d.code) for d in e.value.diagnostics] == [(2, "Y411"), (2, "Y411")]
+    assert e.value.diagnostics[0].message == (f"model file 'nosuch.xml' does not exist (relative to the study "
+                                              f"file: {tmp_path / 'nosuch.xml'})")
+    assert "task file 'gone.xml' does not exist" in e.value.diagnostics[1].message
     conflict = _study(tmp_path / "c.xml", '<grid><parameter name="flexion" values="1"/>'
                       '<parameter name="lumbar-flexion" values="2"/></grid>', tasks=["t.xml"])
     with pytest.raises(SpinekitError) as e:
         batch.load_study(conflict)
     assert _codes(e) == ["Y403"]
     # a schema-version spinekit does not read is X008 as in a model file (the study ran)
-    _task(tmp_path / "t.xml", "t")
     future = tmp_path / "v2.xml"
     future.write_text(open(_study(tmp_path / "v1.xml", "", tasks=["t.xml"])).read()
                       .replace('<study name="s">', '<study name="s" schema-version="2">'))

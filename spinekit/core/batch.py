@@ -384,6 +384,10 @@ def _resolve_files(pattern: str, base: str, col: Collector, line: int, what: str
         if not found:
             col.add(line, "Y411", f"{what} pattern '{pattern}' matches no file")
         return [os.path.abspath(p) for p in found]
+    if pattern and not os.path.exists(path):  # said at the line that names it (X001 named only the file)
+        where = "" if os.path.isabs(pattern) else f" (relative to the study file: {os.path.abspath(path)})"
+        col.add(line, "Y411", f"{what} file '{pattern}' does not exist{where}")
+        return []
     return [os.path.abspath(path)]
 
 
