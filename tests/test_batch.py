@@ -382,6 +382,8 @@ def test_failures_are_recorded_and_do_not_stop_the_batch(tmp_path):
     rows = {r["flexion_deg"]: r for r in _read(res.summary)}
     assert [rows[k]["status"] for k in ("0", "30", "60", "20")] == ["ok", "failed", "failed", "ok"]
     assert rows["60"]["error"].count("T404") == 2 and "\n" not in rows["60"]["error"]
+    # the task line the T404 names holds the task's angle, not the grid's: the row says the grid's
+    assert rows["60"]["error"].endswith(" (this run's grid values: flexion=60)"), rows["60"]["error"]
     assert rows["30"]["error"].startswith("U901: internal error: RuntimeError: fault injected")
     assert rows["60"]["l4l5_compression_n"] == "" and not res.ok
     folder = tmp_path / "out" / victim

@@ -981,7 +981,11 @@ def run_one(run: Run, outdir: str, fault: str = "", batch: str = "") -> dict:
         row["status"] = "ok" if status == "ok" else status
         row["error"] = _kept_error(man) if status == "not-converged" else ""
     except SpinekitError as exc:
-        row.update(status="failed", error=_one_line(" | ".join(str(d) for d in exc.diagnostics) or str(exc)))
+        posture = [f"{n}={format_value(v)}" for n, v in run.params if n in POSTURE_PARAMS]
+        # a joint limit the grid's angle passes: the task line the message names holds another value
+        why = f" (this run's grid values: {', '.join(posture)})" \
+            if posture and any(d.code == "T404" for d in exc.diagnostics) else ""
+        row.update(status="failed", error=_one_line(" | ".join(str(d) for d in exc.diagnostics) or str(exc)) + why)
         _record_failure(write_failure, folder, exc, run, model, time.perf_counter() - t0, batch=batch)
     except Exception as exc:  # noqa: BLE001 - an unexpected error of one run must not stop the batch
         import traceback
