@@ -387,6 +387,15 @@ def _run_reserves(model, task, solver, criterion, settings, reserves):
     return res, "reserves " + (reserve_note(res) or "switched on, unused")
 
 
+def _read_by(solver, settings) -> dict:
+    """``settings`` without the keys ``solver`` (a spec or instance) declares it does not read."""
+    from spinekit.core import registry
+    from spinekit.core.study import STUDY_SETTINGS, solver_settings
+
+    keys = solver_settings(registry.solver(solver))
+    return {k: v for k, v in (settings or {}).items() if keys is None or k in STUDY_SETTINGS or k in keys}
+
+
 def run_task_study(model, task, *, solver, criterion, settings=None, reserves: str = "fallback",
                    fallback: bool = True):
     """Run a study. ``reserves="fallback"``: a task the muscles cannot balance (R501) is run again
@@ -397,7 +406,8 @@ def run_task_study(model, task, *, solver, criterion, settings=None, reserves: s
     attempts = [solver] + (list(FALLBACK_SOLVERS.get(name, ())) if fallback else [])
     for k, s in enumerate(attempts):
         try:
-            res, note = _run_reserves(model, task, s, criterion, settings, reserves)
+            # a fallback solver gets the settings it reads (fdk-concurrent has no inner iterations)
+            res, note = _run_reserves(model, task, s, criterion, settings if not k else _read_by(s, settings), reserves)
         except SpinekitError as exc:
             if not any(d.code == "F601" for d in exc.diagnostics) or not fallback:
                 raise
@@ -406,7 +416,7 @@ def run_task_study(model, task, *, solver, criterion, settings=None, reserves: s
             note = "; ".join(x for x in (note, f"solver {_spec(s)} ({_spec(solver)} did not converge)") if x)
         return res, note
     # last resort: the last solver tried, its unconverged result kept and its residual reported
-    warn = dict(settings or {}, on_nonconvergence="warn")
+    warn = dict(_read_by(attempts[-1], settings) if len(attempts) > 1 else settings or {}, on_nonconvergence="warn")
     res, note = _run_reserves(model, task, attempts[-1], criterion, warn, reserves)
     worst = max((f.residual for f in res.frames), default=float("nan"))
     note = "; ".join(x for x in (note, f"NOT converged with {_spec(attempts[-1])}: largest FDK residual "

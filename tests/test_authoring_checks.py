@@ -330,10 +330,12 @@ def test_validate_study_foresees_m209_once_per_posture(tmp_path, capsys):
     _file(tmp_path, "meets.xml", open(SMALL).read().replace("<disc", muscle, 1))
     study = _file(tmp_path, "sweep.xml", '<study name="sweep" schema-version="1"><model file="meets.xml"/>'
                   '<task file="still.xml"/><solver spec="rigid"/><grid><parameter name="flexion" values="0|20"/>'
-                  '<parameter name="criterion" values="polynomial|minmax"/></grid></study>')
+                  '<parameter name="criterion" values="polynomial|minmax"/><parameter name="hand-load-mass" '
+                  'values="1|2|3"/><parameter name="hand-load-x" values="0.3"/><parameter name="hand-load-y" '
+                  'values="0.3"/></grid></study>')
     assert main(["validate", study]) == 0
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ": M209: " in ln]
-    assert len(lines) == 1, lines
+    assert len(lines) == 1, lines  # the hand loads change no posture: one line for the six runs
     assert "frame 0 (t = 0 s), FDK measures at rest: muscle 'meets'" in lines[0]
-    names = lines[0][lines[0].rindex("(runs ") + 6:-1].split(", ")
-    assert len(names) == 2 and all("20" in n for n in names), names
+    names = lines[0][lines[0].rindex("(runs ") + 6:-1]
+    assert names.endswith(" and 1 more") and names.count("flexion=20") == 5, names

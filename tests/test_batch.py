@@ -239,6 +239,10 @@ def test_plan_checks_plugin_specs_and_duplicates(tmp_path):
                                      "flexion; the grid's flexion replaces that at every keyframe, so its runs "
                                      "hold flexion still")
     assert not batch.plan(batch.study_from_args(MODEL, [motion], ["stiffness-scale=2"]), solver="rigid").warnings
+    p = batch.plan(batch.study_from_args(MODEL, [motion], ["lumbar-flexion=10"]), solver="rigid")
+    assert [w.message for w in p.warnings] == ["task 'flexion_extension_dynamic' (flexion_extension_dynamic.xml) "
+                                               "moves in flexion; the grid's lumbar-flexion drops flexion at every "
+                                               "keyframe, so that motion is lost"]
     with pytest.raises(SpinekitError) as e:
         batch.study_from_args(MODEL, [task], ["flexion"])
     assert _codes(e) == ["Y401"]
@@ -1196,9 +1200,10 @@ def test_dask_options_that_would_crash_the_cluster_are_said_first(monkeypatch):
     for ok in ("auto", "4GB", "2 GiB", "0", "0.5"):
         assert registry.executor(f"dask:memory_limit={ok}").memory_limit == ok
     dask_executor.DaskExecutor(memory_limit=2_000_000_000).validate()
-    with pytest.raises(SpinekitError) as e:
-        registry.executor("dask:memory_limit=lots")
-    assert _codes(e) == ["P703"] and "memory_limit must be 'auto'" in str(e.value) and "'lots'" in str(e.value)
+    for bad in ("lots", "AUTO", "inf"):  # dask reads 'auto' only as written, and no infinite limit
+        with pytest.raises(SpinekitError) as e:
+            registry.executor(f"dask:memory_limit={bad}")
+        assert _codes(e) == ["P703"] and "memory_limit must be 'auto'" in str(e.value) and f"'{bad}'" in str(e.value)
 
     def client(address, timeout=None):
         raise ValueError(f"invalid literal for int() with base 10: {address.rsplit(':', 1)[1]!r}")
@@ -1224,7 +1229,7 @@ def test_dry_run_counts_the_plan_and_sees_a_running_batch(tmp_path, capsys):
     with batch._Lock(str(out)):  # a batch writing to the folder
         assert main(args + ["--grid", "flexion=0|10|20", "--dry-run"]) == 0
         err = capsys.readouterr().err
-        assert f"{out}:0: Y409: warning: another batch is writing to this output folder now" in err
+        assert f"{out}:0: Y409: another batch is writing to this output folder now" in err
         assert main(args + ["--grid", "flexion=0|10|20"]) == 1  # as the warning says
         assert ": Y409: another batch is writing to this output folder" in capsys.readouterr().err
     fresh = tmp_path / "fresh"
@@ -1246,3 +1251,18 @@ batch.run_batch(plan, {str(tmp_path / 'out')!r}, executor="local:workers=2")
     assert f"{script}:0: Y412: run_batch was called again while a worker process imported this script: put " \
            'the batch under `if __name__ == "__main__":`' in p.stderr, p.stderr[-3000:]
     assert "Y409" not in p.stderr
+
+
+def test_a_grid_setting_the_solver_does_not_read_fails_at_plan_time(tmp_path, monkeypatch):
+    """stiffness-scale with a solver that declares settings without stiffness_scale: run_study
+    refuses the setting (F603), so every run failed; the plan says it once, at the grid line."""
+    from spinekit.plugins.solvers.rigid import RigidSolver
+
+    task = _task(tmp_path / "t.xml")
+    study = batch.study_from_args(MODEL, [task], ["stiffness-scale=1|2"])
+    assert len(batch.plan(study, solver="rigid").runs) == 2
+    monkeypatch.setattr(RigidSolver, "settings_keys", frozenset())  # a solver that reads no setting
+    with pytest.raises(SpinekitError) as e:
+        batch.plan(study, solver="rigid")
+    assert [(d.file, d.line, d.code) for d in e.value.diagnostics] == [("--grid", 1, "Y404")]
+    assert "solver rigid does not read the setting stiffness_scale" in str(e.value)

@@ -288,15 +288,17 @@ def test_a_full_disk_or_read_only_folder_is_x009_not_a_bug(tmp_path, monkeypatch
     def full(path, *a, **k):
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-    monkeypatch.setattr(results.OutputFolder, "write", lambda self, name, *a, **k: full(os.path.join(self.tmp, name)))
+    monkeypatch.setattr(results, "open", lambda path, *a, **k: full(path), raising=False)
     assert main(["run", SMALL, TASK, "-o", str(tmp_path / "o"), "--solver", "rigid", "-q"]) == 1
     err = capsys.readouterr().err
     assert err.endswith(": X009: cannot write: No space left on device\n") and err.count("\n") == 1, err
-    assert "U901" not in err and "joint_loads.csv:0: X009" in err
+    # named as the file it was to be, not the temporary folder's (gone by then)
+    assert "U901" not in err and f"{tmp_path / 'o' / 'joint_loads.csv'}:0: X009" in err, err
     out = tmp_path / "b"
     assert main(["batch", SMALL, TASK, "-o", str(out), "--solver", "rigid", "-q"]) == 1  # its runs fail
     (row,) = _summary_rows(out / "summary.csv")
     assert row["status"] == "failed" and ": X009: cannot write: No space left on device" in row["error"], row
+    assert not list(out.glob("*/spinekit-crash.log"))  # not a bug: no crash log for it
     monkeypatch.setattr(batch, "atomic_write", full)  # now the batch's own summary cannot be written
     assert main(["batch", SMALL, TASK, "-o", str(tmp_path / "b2"), "--solver", "rigid", "-q"]) == 1
     err = capsys.readouterr().err

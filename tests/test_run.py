@@ -507,3 +507,37 @@ def test_run_and_batch_print_warnings_without_python_warnings(tmp_path, capsys):
         assert main(["batch", SMALL, os.path.join(TASKS, "standing.xml"), "-o", str(tmp_path / "b"),
                      "--solver", "rigid"]) == 0
     assert capsys.readouterr().err.count(": T409: ") == 1  # said by run; batch records it in the run's manifest
+
+
+def test_a_subclass_is_not_held_to_its_bases_settings():
+    """A solver subclassing rigid (the simplest plugin, docs/plugins.md) that reads a setting
+    of its own and declares nothing gets its settings unchecked; with a declaration of its own,
+    checked against that."""
+    from spinekit.core.errors import SpinekitError
+    from spinekit.core.study import run_study
+    from spinekit.plugins.solvers.rigid import RigidSolver
+
+    class Damped(RigidSolver):
+        name = "damped"
+
+        def solve_frame(self, model, frame, criterion):
+            assert frame.settings["my_damping"] == 0.3
+            return super().solve_frame(model, frame, criterion)
+
+    task = os.path.join(TASKS, "standing.xml")
+    run_study(SMALL, task, solver=Damped(), settings={"my_damping": 0.3}, warn=False)
+    Damped.settings_keys = RigidSolver.settings_keys | {"my_damping"}
+    run_study(SMALL, task, solver=Damped(), settings={"my_damping": 0.3}, warn=False)
+    with pytest.raises(SpinekitError, match="setting 'my_dampng' is not read by solver 'damped'; did you mean 'my_damping'"):
+        run_study(SMALL, task, solver=Damped(), settings={"my_dampng": 0.3}, warn=False)
+
+
+def test_the_validation_fallback_gets_the_settings_it_reads():
+    """run_task_study tries fdk-concurrent when fdk does not converge; a setting only fdk reads
+    (fdk_inner_iterations) made that fallback fail with F603 instead of running it."""
+    from spinekit.validation import run_task_study
+
+    res, note = run_task_study(SMALL, os.path.join(TASKS, "flexion40.xml"), criterion="polynomial",
+                               solver="fdk:max_iterations=1,restart=false,partition=false,jacobian=elastic",
+                               settings={"fdk_inner_iterations": 0})
+    assert note and "F603" not in note

@@ -153,8 +153,8 @@ def run(args) -> int:
             counts[kind] += 1
         print(f"{len(plan.runs)} run(s): " + ", ".join(f"{n} {k}" for k, n in counts.items() if n), file=sys.stderr)
         if batch.locked(args.output):
-            print(f"{args.output}:0: Y409: warning: another batch is writing to this output folder now: the "
-                  "statuses above may change, and a batch started now would stop", file=sys.stderr)
+            print(f"{args.output}:0: Y409: another batch is writing to this output folder now: the statuses "
+                  "above may change, and a batch started now would stop", file=sys.stderr)
         return 0
 
     def done(counts):
@@ -207,8 +207,9 @@ def run(args) -> int:
         if link:
             import importlib.util
 
-            # distributed serves the page without its plots unless bokeh is installed
-            missing = "" if importlib.util.find_spec("bokeh") else " (it needs bokeh>=3.1, not installed: pip install bokeh)"
+            # a LocalCluster serves the page without its plots unless bokeh is installed here
+            missing = "" if getattr(executor, "scheduler", "") or importlib.util.find_spec("bokeh") else \
+                " (it needs bokeh>=3.1, not installed: pip install bokeh)"
             print(f"spinekit batch: dask dashboard at {link}{missing}", file=sys.stderr, flush=True)
         if on_start is not None:
             on_start(total, skipped)
@@ -221,8 +222,9 @@ def run(args) -> int:
         if bar is not None:
             bar.close()
             bar = None
+        again = "the same command without --force resumes" if args.force else "the same command resumes"
         print(f"spinekit batch: stopped; {os.path.join(args.output, batch.SUMMARY)} lists the runs finished so "
-              "far, and the same command resumes (finished runs are skipped)", file=sys.stderr)
+              f"far, and {again} (finished runs are skipped)", file=sys.stderr)
         raise
     finally:
         if bar is not None:

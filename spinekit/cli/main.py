@@ -132,7 +132,8 @@ def guarded(fn, args) -> int:
     except Exception as exc:  # noqa: BLE001 - last-resort guard, the traceback goes to a file
         from spinekit.core.errors import write_refused
 
-        refused = write_refused(exc)  # a full disk or a read-only folder is the machine's, not a bug
+        # a full disk or a read-only folder is the machine's, not a bug
+        refused = write_refused(exc, str(getattr(args, "output", None) or "<output>"))
         if refused is not None:
             print(str(refused), file=sys.stderr)
             return 1

@@ -15,9 +15,9 @@ def configure(parser):
 
 def _runs_within_limits(planned, say) -> bool:
     """Each planned run's postures against its model's joint limits (T404), as `run` checks them
-    before the first frame, and the M209 warnings of `path_warnings` (once per model and task:
-    runs that differ only in criterion, solver or settings share their postures); said with the
-    run's names, since a grid value may be the cause."""
+    before the first frame, and the M209 warnings of `path_warnings` (once per model and set of
+    postures: runs that differ only in criterion, solver, settings or hand loads share them);
+    said with the run's names, since a grid value may be the cause."""
     from spinekit.core.errors import SpinekitError
     from spinekit.core.study import check_limits, path_warnings, prepare_model
     from spinekit.core.xmlio import load_model
@@ -34,9 +34,12 @@ def _runs_within_limits(planned, say) -> bool:
             for d in exc.diagnostics:
                 say(d, f" (run {r.name})")
             continue
-        postures.setdefault((r.model_path, repr(r.task)), (scaled, r.task, []))[2].append(r.name)
+        # what the postures depend on: the keyframes, the frame times and the subject (scaling)
+        t = r.task
+        key = (r.model_path, repr((t.postures, t.frames, t.duration, t.subject_mass, t.subject_height)))
+        postures.setdefault(key, (scaled, t, []))[2].append(r.name)
     for scaled, task, names in postures.values():
-        more = f" and {len(names) - 5} more" if len(names) > 6 else ""
+        more = f" and {len(names) - 5} more" if len(names) > 5 else ""
         suffix = f" (run {names[0]})" if len(names) == 1 else f" (runs {', '.join(names[:5] if more else names)}{more})"
         for d in path_warnings(scaled, task):
             say(d, suffix)

@@ -463,6 +463,14 @@ def study_from_args(model, tasks: Sequence, grid: Sequence[str] = (), name: str 
 
 # =============================================================================== planning
 
+def dropped_by(name: str) -> set[str]:
+    """The task variables a grid posture parameter removes from every keyframe: the trunk
+    ``flexion`` replaces the regional flexions, and a regional flexion the trunk's."""
+    if name == "flexion":
+        return {"lumbar-flexion", "thoracic-flexion"}
+    return {"flexion"} if name in ("lumbar-flexion", "thoracic-flexion") else set()
+
+
 def apply_parameters(task: "Task", values: Mapping[str, Any], model: "Model | None" = None,
                      source: str = "<batch>") -> "Task":
     """``task`` with the task parameters in ``values`` applied (file units: deg, kg, m):
@@ -477,11 +485,7 @@ def apply_parameters(task: "Task", values: Mapping[str, Any], model: "Model | No
     deg = math.pi / 180.0
     posture = {n: float(values[n]) * deg for n in POSTURE_PARAMS if n in values}
     if posture:
-        drop = set()
-        if "flexion" in posture:
-            drop |= {"lumbar-flexion", "thoracic-flexion"}
-        if "lumbar-flexion" in posture or "thoracic-flexion" in posture:
-            drop.add("flexion")
+        drop = set().union(*(dropped_by(n) for n in posture))
         frames = task.postures or (Keyframe(0.0, ()),)
         new = []
         for k in frames:
@@ -705,7 +709,7 @@ def plan(study: Study, *, criterion: str | None = None, solver: str | None = Non
     files', and those of planning (P70x, Y404: at the line, or the option, of the parameter that
     causes them); the study file's come first, by line."""
     from spinekit.core import registry
-    from spinekit.core.study import check_criterion
+    from spinekit.core.study import check_criterion, solver_settings
     from spinekit.core.task import load_task
     from spinekit.core.xmlio import load_model
 
@@ -785,14 +789,16 @@ def plan(study: Study, *, criterion: str | None = None, solver: str | None = Non
                     col.add(*where[n], "Y404", f"model '{m.name}' ({os.path.basename(p)}) has no driver that "
                             f"uses {n} ({uses}): the grid's {n} values do not change its runs", "warning")
         for p, t in tasks.items():  # a grid value replaces every keyframe's: a motion in it becomes still
+            moves = {m for k in t.postures for m, _ in k.values if len({dict(kk.values).get(m) for kk in t.postures}) > 1}
             for n in posture:
-                drop = {"lumbar-flexion", "thoracic-flexion"} if n == "flexion" else \
-                    {"flexion"} if n in ("lumbar-flexion", "thoracic-flexion") else set()
-                moving = sorted({m for k in t.postures for m, _ in k.values if m in drop | {n}
-                                 and len({dict(kk.values).get(m) for kk in t.postures}) > 1})
-                if moving:
-                    col.add(*where[n], "Y404", f"task '{t.name}' ({os.path.basename(p)}) moves in {', '.join(moving)}; "
-                            f"the grid's {n} replaces that at every keyframe, so its runs hold {n} still", "warning")
+                task_name = f"task '{t.name}' ({os.path.basename(p)})"
+                if n in moves:
+                    col.add(*where[n], "Y404", f"{task_name} moves in {n}; the grid's {n} replaces that at every "
+                            f"keyframe, so its runs hold {n} still", "warning")
+                lost = sorted(moves & dropped_by(n) - set(posture))
+                if lost:
+                    col.add(*where[n], "Y404", f"{task_name} moves in {', '.join(lost)}; the grid's {n} drops "
+                            f"{', '.join(lost)} at every keyframe, so that motion is lost", "warning")
     levels = [f.rows for f in study.factors]
     runs: list[Run] = []
     by_name: dict[str, Run] = {}
@@ -843,6 +849,15 @@ def plan(study: Study, *, criterion: str | None = None, solver: str | None = Non
                                  if n not in ("criterion", "solver") and not n.startswith(("criterion.", "solver."))),
                                 key=lambda nv: _order_key(nv[0]))
                 settings = (("stiffness_scale", float(values["stiffness-scale"])),) if "stiffness-scale" in values else ()
+                if settings and ("settings", solv) not in apply_errors:  # run_study would refuse it (F603)
+                    apply_errors.add(("settings", solv))
+                    try:
+                        keys = solver_settings(registry.load("solvers", registry.parse_spec(solv)[0]))
+                    except SpinekitError:
+                        keys = None
+                    if keys is not None and "stiffness_scale" not in keys:
+                        col.add(*at(["stiffness-scale"], study.source), "Y404", f"solver {solv} does not read "
+                                "the setting stiffness_scale: stiffness-scale cannot change its runs")
                 key = run_key(shas[mp], shas[tp], crit, solv, params)
                 name = run_name(model.name, task0.name, params, crit, solv, key)
                 if name in by_name:
@@ -994,13 +1009,14 @@ def run_one(run: Run, outdir: str, fault: str = "", batch: str = "") -> dict:
 
         from spinekit.core.errors import write_refused
 
-        diag = write_refused(exc) or Diagnostic(
+        refused = write_refused(exc, folder)  # the machine's (disk full …), not a bug: no crash log
+        diag = refused or Diagnostic(
             run.name, 0, "U901", _one_line(f"internal error: {type(exc).__name__}: {exc}; please "
                                            f"report it with the log {run.name}/{CRASH_LOG}"))
         # the run column names the run; a refused write names its file
-        row.update(status="failed", error=f"{diag.code}: {diag.message}" if diag.code == "U901" else str(diag))
+        row.update(status="failed", error=str(diag) if refused else f"{diag.code}: {diag.message}")
         _record_failure(write_failure, folder, SpinekitError(diag), run, model, time.perf_counter() - t0,
-                        traceback.format_exc(), batch)
+                        None if refused else traceback.format_exc(), batch)
     row["wall_time_s"] = time.perf_counter() - t0
     return row
 
@@ -1223,8 +1239,9 @@ class _Lock:
 
 
 def locked(outdir) -> bool:
-    """Whether a batch is writing to ``outdir`` now (it holds the lock); reads only, so
-    ``--dry-run`` can say it without writing."""
+    """Whether a batch is writing to ``outdir`` now (it holds the lock). Writes nothing, so
+    ``--dry-run`` can say it; it holds a shared lock for an instant, and a batch starting in
+    that instant stops with Y409 as it would beside another batch."""
     path = os.path.join(os.fspath(outdir), LOCK_FILE)
     try:
         import fcntl

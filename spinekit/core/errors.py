@@ -55,16 +55,18 @@ def _one_line(text: str) -> str:
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))
 
 
-def write_refused(exc: BaseException) -> Diagnostic | None:
-    """X009 for an OSError that says the disk or the folder refuses a write (full, over quota,
-    read-only, no permission), naming the file; None for any other exception (a bug)."""
+def write_refused(exc: BaseException, where: str = "<output>") -> Diagnostic | None:
+    """X009 for an OSError that says the machine refuses to store a file (disk full, over quota,
+    read-only file system: "cannot write"; no permission: "cannot read or write"), naming the
+    file (else ``where``); None for any other exception (a bug)."""
     import errno
 
-    codes = {errno.ENOSPC, errno.EROFS, errno.EACCES, errno.EPERM, getattr(errno, "EDQUOT", errno.ENOSPC)}
-    if not isinstance(exc, OSError) or exc.errno not in codes:
+    full = {errno.ENOSPC, errno.EROFS, getattr(errno, "EDQUOT", errno.ENOSPC)}
+    if not isinstance(exc, OSError) or exc.errno not in full | {errno.EACCES, errno.EPERM}:
         return None
-    where = exc.filename if isinstance(exc.filename, str) and exc.filename else "<output>"
-    return Diagnostic(where, 0, "X009", f"cannot write: {exc.strerror or exc}")
+    what = "cannot write" if exc.errno in full else "cannot read or write"
+    name = exc.filename if isinstance(exc.filename, str) and exc.filename else where
+    return Diagnostic(name, 0, "X009", f"{what}: {exc.strerror or exc}")
 
 
 class SpinekitWarning(UserWarning):

@@ -317,8 +317,11 @@ class OutputFolder:
 
     def write(self, name: str, text: str) -> str:
         p = os.path.join(self.tmp, name)
-        with open(p, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
+        try:
+            with open(p, "w", encoding="utf-8", newline="") as fh:
+                fh.write(text)
+        except OSError as exc:  # named as the file it was to become: the temporary folder goes
+            raise OSError(exc.errno, exc.strerror, os.path.join(self.path, name)) from exc
         return p
 
     def write_json(self, name: str, obj) -> str:

@@ -320,13 +320,18 @@ def check_settings(model: Model, settings: Mapping, solver) -> dict:
     from spinekit.core.protocols import MAX_STIFFNESS_SCALE
 
     col = Collector("settings")
+    if not isinstance(settings, Mapping):
+        col.add(0, "F603", f"settings: expected a mapping of setting names to values, got {type(settings).__name__}")
+        col.raise_if_errors()
     out = dict(settings)
-    declared = getattr(type(solver), "settings_keys", None)
+    declared = solver_settings(solver)
     name = getattr(solver, "name", "") or type(solver).__name__
+    refused = set()
     for key in out:
         if not isinstance(key, str):
             col.add(0, "F603", f"a setting's name is text, got {key!r}")
         elif declared is not None and key not in STUDY_SETTINGS and key not in declared:
+            refused.add(key)
             col.add(0, "F603", f"setting '{key}' is not read by solver '{name}'{_setting_hint(key, declared, name)}")
     if "on_nonconvergence" in out:
         v = out["on_nonconvergence"]
@@ -335,7 +340,7 @@ def check_settings(model: Model, settings: Mapping, solver) -> dict:
             col.add(0, "F603", f"on_nonconvergence: expected 'error' or 'warn', got {v!r}")
         else:
             out["on_nonconvergence"] = onc
-    if "stiffness_scale" in out:
+    if "stiffness_scale" in out and "stiffness_scale" not in refused:
         v = out["stiffness_scale"]
 
         def factor(x, lo_open: bool) -> bool:
@@ -358,6 +363,15 @@ def check_settings(model: Model, settings: Mapping, solver) -> dict:
     return out
 
 
+def solver_settings(solver) -> frozenset | None:
+    """The study settings a solver (instance or class) declares it reads: ``settings_keys`` of
+    its own class, not inherited (a subclass of `rigid` that reads a setting of its own and
+    declares nothing is not held to its base's list); None: not declared."""
+    cls = solver if isinstance(solver, type) else type(solver)
+    keys = cls.__dict__.get("settings_keys")
+    return frozenset(keys) if keys is not None else None
+
+
 def _setting_hint(key: str, declared, name: str) -> str:
     """What to say of a setting solver ``name`` does not read: the closest setting any installed
     solver reads (``key`` itself when one does) and which solvers read it; then what ``name``
@@ -367,7 +381,7 @@ def _setting_hint(key: str, declared, name: str) -> str:
     readers: dict[str, frozenset] = {}
     for other in registry.names("solvers"):
         try:
-            keys = getattr(registry.load("solvers", other), "settings_keys", None)
+            keys = solver_settings(registry.load("solvers", other))
         except SpinekitError:  # a broken third-party plugin: no hint from it
             continue
         if keys:
@@ -378,8 +392,8 @@ def _setting_hint(key: str, declared, name: str) -> str:
     hint = "" if target is None or target == key else f"; did you mean '{target}'?"
     others = sorted(o for o, keys in readers.items() if o != name and target in keys and target not in mine)
     if others:
-        hint += (f" (read by solver{'s' if len(others) > 1 else ''} {', '.join(repr(o) for o in others)}; "
-                 "run_study's default solver is 'rigid', `spinekit run` uses 'fdk')")
+        default = "; run_study's default solver is 'rigid', `spinekit run` uses 'fdk'" if name == "rigid" else ""
+        hint += f" (read by solver{'s' if len(others) > 1 else ''} {', '.join(repr(o) for o in others)}{default})"
     return hint + f"; '{name}' reads: {', '.join(sorted(mine))}"
 
 
@@ -627,7 +641,7 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
 
         check_task_object(task, model)
     t0 = time.perf_counter()
-    settings = dict(settings or {})
+    settings = {} if settings is None else settings
     warnings = check_task(model, task)  # T408, T409: recorded with frame 0's diagnostics
     unscaled_hash = model_hash(model)
     if scale:
@@ -635,8 +649,12 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
     check_limits(model, task)
     # a spec, an instance (validated) or a plugin class (made with its defaults)
     crit, solv = registry.criterion(criterion), registry.solver(solver)
-    check_criterion(model, crit)  # its options against the (scaled) model, before any frame
-    settings = check_settings(model, settings, solv)
+    from spinekit.core.errors import Problems
+
+    problems = Problems()  # the criterion's options against the (scaled) model, and the settings
+    problems.attempt(check_criterion, model, crit)
+    settings = problems.attempt(check_settings, model, settings, solv)
+    problems.raise_if_any()
     frames: list[FrameResult] = []
     previous = None
     times = task.times

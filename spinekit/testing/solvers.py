@@ -221,22 +221,26 @@ def test_declares_protocol_data(make):
     assert s.name and s.kind == "solvers" and isinstance(s.description, str)
     req = type(s).requires
     assert isinstance(req, (str, tuple)) and all(isinstance(r, str) for r in ((req,) if isinstance(req, str) else req))
-    keys = type(s).settings_keys  # the study settings it reads (None: not declared)
+    keys = type(s).__dict__.get("settings_keys")  # the study settings it reads (None: not declared)
     assert keys is None or (isinstance(keys, frozenset) and all(isinstance(k, str) for k in keys)), keys
 
 
-def test_declared_settings_are_accepted(make, files):
+def test_declared_settings_are_accepted_and_others_refused(make, files):
     """Every setting a solver declares, and the study's own, get past the study's check of the
-    keys (`check_settings`; the values of a solver's own settings are the solver's to check)."""
-    from spinekit.core.study import STUDY_SETTINGS, check_settings
+    keys (`check_settings`; the values of a solver's own settings are the solver's to check),
+    and a key it does not declare is F603 before any frame."""
+    from spinekit.core.study import STUDY_SETTINGS, check_settings, solver_settings
 
     s = make()
-    keys = type(s).settings_keys
+    keys = solver_settings(s)
     if keys is None:
         pytest.skip("the solver does not declare the settings it reads")
     study_values = {"stiffness_scale": 1.0, "on_nonconvergence": "warn"}
     given = {k: study_values.get(k) for k in keys | STUDY_SETTINGS}
     assert check_settings(files["column"], given, s).keys() == given.keys()
+    with pytest.raises(SpinekitError) as exc:
+        check_settings(files["column"], {**given, "no_such_setting_x": 1}, s)
+    assert [d.code for d in exc.value.diagnostics] == ["F603"] and "'no_such_setting_x'" in str(exc.value)
 
 
 def test_spec_round_trip(make, plugin_registry):

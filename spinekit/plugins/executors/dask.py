@@ -43,17 +43,19 @@ def _memory_limit_ok(value) -> bool:
     """Whether dask's LocalCluster takes ``value`` as a per-worker memory limit ("auto", a
     number of bytes or a fraction, a size string); checked with dask's parser when dask is
     installed (without it the executor cannot start anyway: P705)."""
+    import math
+
     if isinstance(value, bool):
         return False
     if isinstance(value, (int, float)):
-        return value >= 0
+        return math.isfinite(value) and value >= 0
     if not isinstance(value, str):
         return False
-    if value.strip().lower() == "auto":
+    if value == "auto":  # dask reads this one word, as written
         return True
     try:
-        float(value)
-        return float(value) >= 0
+        x = float(value)
+        return math.isfinite(x) and x >= 0
     except ValueError:
         pass
     try:

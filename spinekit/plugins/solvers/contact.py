@@ -9,6 +9,8 @@ from __future__ import annotations
 from typing import ClassVar
 
 from spinekit.core.contacts import consistent_equilibrium, contact_extra, recruit_with_contacts
+from spinekit.core.contacts import (PREFIX, ContactColumns, ContactSet, contact_columns,  # noqa: F401
+                                    contact_set)  # (their home before spinekit.core.contacts)
 from spinekit.core.protocols import FrameSolution
 from spinekit.plugins.solvers.rigid import RigidSolver
 
@@ -18,6 +20,7 @@ class ContactSolver(RigidSolver):
 
     name: ClassVar[str] = "contact"
     description: ClassVar[str] = "rigid solver plus compression-only point contacts (unilateral reactions)"
+    settings_keys: ClassVar[frozenset[str]] = RigidSolver.settings_keys
 
     def solve_frame(self, model, frame, criterion) -> FrameSolution:
         state = self.kinematics(model, frame)
