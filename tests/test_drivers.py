@@ -35,14 +35,17 @@ def test_ramp_linear_and_held_outside():
     assert v == pytest.approx(0.7) and r == pytest.approx(0.5) and a == 0.0
 
 
-def test_smooth_step_quintic_derivatives_and_ends():
-    d = drv.ramp(0.5, 1.5, -0.3, 0.9, smooth=True)
-    for t in (0.6, 0.8, 1.0, 1.3, 1.45):
+@pytest.mark.parametrize("t0, t1", [(0.5, 1.5), (0.5, 2.5), (1.0, 1.25)])
+def test_smooth_step_quintic_derivatives_and_ends(t0, t1):
+    """Spans other than 1 s: the acceleration's 1/span² (against 1/span) is then seen (mutation
+    audit: a span of exactly 1 hid it)."""
+    d = drv.ramp(t0, t1, -0.3, 0.9, smooth=True)
+    for t in t0 + (t1 - t0) * np.array([0.1, 0.3, 0.5, 0.8, 0.95]):
         dv, dd, (v, r, a) = _fd(d, t)
-        assert r == pytest.approx(dv, abs=1e-8)
-        assert a == pytest.approx(dd, abs=1e-6)
-    assert drv.evaluate(d, 1.0)[0] == pytest.approx(0.3)  # midpoint
-    for t in (0.5, 1.5):  # zero end velocity and acceleration
+        assert r == pytest.approx(dv, rel=1e-6, abs=1e-8)
+        assert a == pytest.approx(dd, rel=1e-4, abs=1e-6)
+    assert drv.evaluate(d, 0.5 * (t0 + t1))[0] == pytest.approx(0.3)  # midpoint
+    for t in (t0, t1):  # zero end velocity and acceleration
         _, r, a = drv.evaluate(d, t)
         assert abs(r) < 1e-12 and abs(a) < 1e-12
 
@@ -53,6 +56,14 @@ def test_cubic_through_keyframes_clamped():
     for t, v in zip(times, values):
         assert drv.evaluate(d, t)[0] == pytest.approx(v, abs=1e-14)
     assert abs(drv.evaluate(d, 0.0)[1]) < 1e-12 and abs(drv.evaluate(d, 1.5)[1]) < 1e-12
+    # clamped: the rate tends to 0 at both ends from inside, not only at the held end points
+    # themselves (a not-a-knot spline gave 3.3 rad/s just after t0: a jump in velocity)
+    assert abs(drv.evaluate(d, 1e-6)[1]) < 1e-4 and abs(drv.evaluate(d, 1.5 - 1e-6)[1]) < 1e-4
+    from scipy.interpolate import CubicSpline
+
+    ref = CubicSpline(times, values, bc_type="clamped")  # the spline itself, as scipy builds it
+    for t in (0.1, 0.7, 1.2):
+        assert drv.evaluate(d, t) == pytest.approx((float(ref(t)), float(ref(t, 1)), float(ref(t, 2))), abs=1e-12)
     assert drv.evaluate(d, -1.0) == (0.0, 0.0, 0.0) and drv.evaluate(d, 3.0)[0] == 0.1
     for t in (0.1, 0.7, 1.2):
         dv, dd, (v, r, a) = _fd(d, t)

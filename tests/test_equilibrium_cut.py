@@ -266,3 +266,21 @@ def test_a_cut_through_no_joint_or_frame_says_what_there_is():
         transverse_cut(res, "L5-S1")
     with pytest.raises(IndexError, match=r"frame 3: the study has 1 frame\(s\), 0 … 0"):
         transverse_cut(res, "L4L5", 3)
+
+
+def test_the_disc_part_is_the_joint_load_in_disc_axes_when_flexed():
+    """The cut's disc part, all six components, is the study's JointLoad (shear AP, compression,
+    shear lateral, moments about the disc's x, y, z) in a flexed FDK posture, where the disc frame
+    turns away from the parent joint's frame and the disc centre moves with the FDK translations:
+    resolved in the parent frame's axes the AP shear was −0.2 N instead of −233 N, and about the
+    parent frame's origin the moments moved, while the residual stayed zero either way (mutation
+    audit)."""
+    model = load_model(os.path.join(MODELS, "examples", "lumbar_small.xml"))
+    task = Task("bend", 1, 0.0, postures=(Keyframe(0.0, (("flexion", np.radians(20.0)),)),))
+    res = run_study(model, task, solver="fdk", warn=False)
+    for jl in res.frames[0].joint_loads:
+        cut = transverse_cut(res, jl.joint)
+        want = [jl.shear_ap, jl.compression, jl.shear_lat, jl.moment_lb, jl.moment_axial, jl.moment_fe]
+        assert cut.parts["disc"] == pytest.approx(want, rel=1e-9, abs=1e-9), jl.joint
+        assert abs(jl.shear_ap) > 50.0  # flexed: a large AP shear, so the axes matter
+        assert np.max(np.abs(cut.residual)) < 1e-6

@@ -47,9 +47,10 @@ def _tau_for(m, poses, F_world, M_about_disc=np.zeros(3)):
 
 
 @pytest.mark.parametrize("alpha", [0.0, math.radians(25.0), math.radians(-40.0)])
-def test_known_force_on_tilted_disc(alpha):
+@pytest.mark.parametrize("fy", [500.0, -200.0])  # compression, and tension (a negative IDP, not |F|)
+def test_known_force_on_tilted_disc(alpha, fy):
     m, poses = _tilted_model(alpha)
-    F = np.array([30.0, 500.0, -12.0])  # world force of the inferior on the superior body
+    F = np.array([30.0, fy, -12.0])  # world force of the inferior on the superior body
     load = joint_load(m, poses, "disc", _tau_for(m, poses, F))
     n = np.array([-math.sin(alpha), math.cos(alpha), 0.0])  # disc normal: parent y tilted by alpha
     a = np.array([math.cos(alpha), math.sin(alpha), 0.0])

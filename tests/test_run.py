@@ -541,3 +541,23 @@ def test_the_validation_fallback_gets_the_settings_it_reads():
                                solver="fdk:max_iterations=1,restart=false,partition=false,jacobian=elastic",
                                settings={"fdk_inner_iterations": 0})
     assert note and "F603" not in note
+
+
+def test_joint_forces_csv_columns_are_the_named_components(tmp_path):
+    """joint_forces.csv by column name: tx_n … ry_nm are the generalized forces of the measures
+    of those names (a table with its rz and rx values swapped passed every test; the file
+    carries the costal joints' forces)."""
+    from spinekit.core.model import MEASURES
+    from spinekit.core.study import run_study, write_outputs
+
+    res = run_study(SMALL, os.path.join(TASKS, "flexion20.xml"), warn=False)
+    write_outputs(res, str(tmp_path / "o"))
+    forces = res.frames[0].joint_forces
+    rows = _rows(tmp_path / "o" / "joint_forces.csv")
+    assert {r["joint"] for r in rows} == set(forces)
+    for r in rows:
+        for m in MEASURES:
+            unit = "n" if m.startswith("t") else "nm"
+            assert float(r[f"{m}_{unit}"]) == pytest.approx(forces[r["joint"]][MEASURES.index(m)], rel=1e-6, abs=1e-6)
+    # flexion loads rz, not rx: a swap of the two would show
+    assert max(abs(f[MEASURES.index("rz")]) for f in forces.values()) > 1.0

@@ -231,3 +231,24 @@ def test_a_task_built_in_python_gets_the_checks_of_a_file(make, code, text):
         run_study(MODEL_SMALL, make())
     (d,) = e.value.diagnostics
     assert d.code == code and text in d.message and d.file == "task 't' (built in Python)", str(d)
+
+
+@pytest.mark.parametrize("variant", ["noribcage", "ribcage"])
+def test_trunk_flexion_is_shared_among_the_levels_not_repeated(variant):
+    """A task's trunk flexion is the spine's total: the intervertebral flexion angles T1T2 …
+    L5S1 add up to it (the rhythm shares it between the lumbar and thoracic levels). A derived
+    variable that passed the whole angle on instead of its fraction drove 80° for flexion40, and
+    no test failed (mutation audit)."""
+    from spinekit.core.model import MEASURES
+    from spinekit.core.study import run_study
+
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", f"thoracolumbar_{variant}.xml"))
+    rz = MEASURES.index("rz")
+
+    def total(angle):
+        task = Task("bend", 1, 0.0, postures=(Keyframe(0.0, (("flexion", math.radians(angle)),)),))
+        frame = run_study(model, task, solver="rigid", warn=False).frames[0]
+        return sum(frame.measures[jl.joint][rz] for jl in frame.joint_loads)
+
+    # within 0.001°: the thoracic levels' shares are written to four decimals and add up to 0.9999
+    assert math.degrees(total(40.0) - total(0.0)) == pytest.approx(-40.0, abs=1e-3)  # flexion turns −z

@@ -557,3 +557,43 @@ def test_comparison_table_says_when_no_level_is_lower_with_the_ribcage():
     down = V.RibcageComparison("flex", levels, np.array([80.0, 60.0, 110.0]), np.array([100.0, 100.0, 100.0]),
                                0, 0.0, ("a", "b"), "rigid", "polynomial")
     assert "largest reduction 40.0 % at T2T3" in down.table()
+
+
+@pytest.mark.parametrize("solver", ["rigid", "fdk"])
+def test_costosternal_forces_hold_up_the_sternum(solver):
+    """The sternum's free body, standing, with the rectus abdominis (its only muscle) left out:
+    the costosternal joints alone carry its weight, so the forces the sternum exerts on the ribs
+    (the costal_joints rows) add up to its weight, downwards. A row that gave the force on the
+    sternum instead (the joint's child) passed every test (mutation audit)."""
+    import dataclasses
+
+    import spinekit
+    from spinekit.core.study import run_study
+
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", "thoracolumbar_ribcage.xml"))
+    model = dataclasses.replace(model, muscles=tuple(m for m in model.muscles if not m.name.startswith("rect_abd")))
+    res = run_study(model, os.path.join(ROOT, "models", "tasks", "standing.xml"), solver=solver, warn=False)
+    rows = [r for r in V.costal_joint_forces(res) if r["articulation"] == "costosternal"]
+    assert len(rows) == 20
+    total = np.sum([[r["fx_n"], r["fy_n"], r["fz_n"]] for r in rows], axis=0)
+    weight = res.model.body_map["sternum"].mass * 9.81
+    assert total == pytest.approx([0.0, -weight, 0.0], abs=1e-6 * weight)
+
+
+def test_load_sharing_rows_balance():
+    """Each load_sharing row is a whole cut: disc + muscles + passive paths + reserves + the part
+    above add up to zero, in axial force and in extension moment. A passive column without the
+    intercostal springs (joints only) passed every test (mutation audit)."""
+    import spinekit
+    from spinekit.core.study import run_study
+
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", "thoracolumbar_ribcage.xml"))
+    res = run_study(model, os.path.join(ROOT, "models", "tasks", "thoracic_flexion_mild.xml"), solver="fdk",
+                    warn=False)
+    rows = V.load_sharing(res)
+    assert [r["joint"] for r in rows] == list(V.THORACIC_LEVELS)
+    for r in rows:
+        for q, unit in (("axial", "n"), ("extension", "nm")):
+            parts = [r[f"{p}_{q}_{unit}"] for p in ("disc", "muscles", "passive", "reserves", "above")]
+            assert sum(parts) == pytest.approx(0.0, abs=1e-6 * max(map(abs, parts))), (r["joint"], q, parts)
+    assert any(abs(r["passive_axial_n"]) > 1.0 for r in rows)  # the ribcage carries part of it
