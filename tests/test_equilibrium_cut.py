@@ -284,3 +284,19 @@ def test_the_disc_part_is_the_joint_load_in_disc_axes_when_flexed():
         assert cut.parts["disc"] == pytest.approx(want, rel=1e-9, abs=1e-9), jl.joint
         assert abs(jl.shear_ap) > 50.0  # flexed: a large AP shear, so the axes matter
         assert np.max(np.abs(cut.residual)) < 1e-6
+
+
+def test_a_spring_written_upwards_crosses_the_cut_as_one_written_downwards():
+    """The ribcage's springs all run from an upper to a lower rib, so the cut's branch for a
+    spring whose first point is below the cut never ran; written the other way round (a user's
+    file), it must give the same springs part and still balance. (Which end the force is taken
+    at does not matter, a straight spring pulls along its own line; its sign does.)"""
+    import dataclasses
+
+    model = load_model(os.path.join(MODELS, "thoracolumbar_ribcage.xml"))
+    flipped = dataclasses.replace(model, springs=tuple(dataclasses.replace(s, a=s.b, b=s.a) for s in model.springs))
+    task = load_task(os.path.join(TASKS, "standing.xml"))
+    cuts = [transverse_cut(run_study(m, task, solver="fdk", warn=False), "T4T5") for m in (model, flipped)]
+    assert abs(cuts[0].parts["springs"][1]) > 0.01
+    assert cuts[1].parts["springs"] == pytest.approx(cuts[0].parts["springs"], rel=1e-9, abs=1e-9)
+    assert np.max(np.abs(cuts[1].residual)) < 1e-6

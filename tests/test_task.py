@@ -252,3 +252,14 @@ def test_trunk_flexion_is_shared_among_the_levels_not_repeated(variant):
 
     # within 0.001°: the thoracic levels' shares are written to four decimals and add up to 0.9999
     assert math.degrees(total(40.0) - total(0.0)) == pytest.approx(-40.0, abs=1e-3)  # flexion turns −z
+
+
+def test_a_posture_is_held_still_before_the_first_and_after_the_last_keyframe():
+    """Keyframes at 1 and 2 s of a 3 s task: before 1 s and after 2 s the posture is held, with
+    no rate and no acceleration (the clamped spline's end acceleration is not zero, so reading
+    the spline there put inertia into a still posture; mutation audit)."""
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", "examples", "lumbar_small.xml"))
+    task = Task("late", 7, 3.0, postures=(Keyframe(1.0, (("flexion", 0.0),)), Keyframe(2.0, (("flexion", 0.5),))))
+    for t, value in ((0.0, 0.0), (0.5, 0.0), (2.5, 0.5), (3.0, 0.5)):
+        assert variables(model, task, t)["flexion"] == (pytest.approx(value, abs=1e-15), 0.0, 0.0), t
+    assert abs(variables(model, task, 1.5)["flexion"][1]) > 0.1  # moving in between
