@@ -146,11 +146,10 @@ def run(args) -> int:
               f"({'; '.join(seen[:3])}{' …' if len(seen) > 3 else ''}): "
               + ("they would run again" if args.dry_run else "running them again"), file=sys.stderr)
     if args.dry_run:
-        counts = {"to run": 0, "done": 0, "failed (to retry)": 0, "to run again": 0}
+        kinds = {"ok": "done", "not-converged": "done", "failed": "failed (to retry)", "stale": "to run again"}
+        counts = dict.fromkeys(("to run", "done", "failed (to retry)", "to run again"), 0)
         for status, _ in statuses:
-            kind = "to run" if args.force else "done" if status in batch.DONE else "failed (to retry)" \
-                if status == "failed" else "to run again" if status == "stale" else "to run"
-            counts[kind] += 1
+            counts["to run" if args.force else kinds.get(status, "to run")] += 1
         print(f"{len(plan.runs)} run(s): " + ", ".join(f"{n} {k}" for k, n in counts.items() if n), file=sys.stderr)
         if batch.locked(args.output):
             print(f"{args.output}:0: Y409: another batch is writing to this output folder now: the statuses "

@@ -790,8 +790,8 @@ def plan(study: Study, *, criterion: str | None = None, solver: str | None = Non
                             f"uses {n} ({uses}): the grid's {n} values do not change its runs", "warning")
         for p, t in tasks.items():  # a grid value replaces every keyframe's: a motion in it becomes still
             moves = {m for k in t.postures for m, _ in k.values if len({dict(kk.values).get(m) for kk in t.postures}) > 1}
+            task_name = f"task '{t.name}' ({os.path.basename(p)})"
             for n in posture:
-                task_name = f"task '{t.name}' ({os.path.basename(p)})"
                 if n in moves:
                     col.add(*where[n], "Y404", f"{task_name} moves in {n}; the grid's {n} replaces that at every "
                             f"keyframe, so its runs hold {n} still", "warning")

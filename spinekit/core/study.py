@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from spinekit.core.blas import BLAS_THREAD_VARS
-from spinekit.core.errors import Collector, Diagnostic, SpinekitError, closest, did_you_mean
+from spinekit.core.errors import Collector, Diagnostic, Problems, SpinekitError, closest, did_you_mean
 from spinekit.core.model import MEASURES, Load, Model
 from spinekit.core.results import RUN_TABLES, JointLoad, OutputFolder, csv_text, joint_load, json_text
 from spinekit.core.task import Task, check_task, variables as task_variables
@@ -649,8 +649,6 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
     check_limits(model, task)
     # a spec, an instance (validated) or a plugin class (made with its defaults)
     crit, solv = registry.criterion(criterion), registry.solver(solver)
-    from spinekit.core.errors import Problems
-
     problems = Problems()  # the criterion's options against the (scaled) model, and the settings
     problems.attempt(check_criterion, model, crit)
     settings = problems.attempt(check_settings, model, settings, solv)
@@ -698,11 +696,10 @@ def _warn(result: StudyResult) -> None:
 
     from spinekit.core.errors import SpinekitWarning
 
+    from collections import Counter
+
     found = result.warnings
-    counts: dict[str, int] = {}
-    for d in found:
-        counts[d.code] = counts.get(d.code, 0) + 1
-    codes = ", ".join(f"{c} ×{n}" if n > 1 else c for c, n in counts.items())
+    codes = ", ".join(f"{c} ×{n}" if n > 1 else c for c, n in Counter(d.code for d in found).items())
     warnings.warn(f"task '{result.task.name}' on model '{result.model.name}': {len(found)} warning"
                   f"{'s' if len(found) > 1 else ''} ({codes}), in StudyResult.warnings; the first: {found[0]}",
                   SpinekitWarning, stacklevel=3)
