@@ -163,6 +163,42 @@ def test_linear_agrees_with_linprog(seed):
         assert res.activations.max() <= 1 + 1e-12
 
 
+def test_linear_weights_agree_with_linprog():
+    prob, r, N = one_dof(n=10, seed=5, moment=60.0)
+    w = prob.muscle_data["volume"]
+    A = prob.muscle_matrix.toarray()
+    sol = linprog(w / w.mean(), A_eq=A, b_eq=prob.d, bounds=[(0, 1)] * prob.n, method="highs")
+    res = recruit(prob, "linear:weight=volume")
+    np.testing.assert_allclose(res.activations, sol.x, atol=1e-7)
+    unweighted = recruit(prob, "linear")
+    assert np.max(np.abs(unweighted.activations - res.activations)) > 1e-3  # weights matter
+
+
+def test_default_upper_bounds_linear_on_quadratic_off():
+    """linear bounds f ≤ N unless told not to; quadratic (and polynomial) do not."""
+    prob, r, N = one_dof(n=6, seed=2, moment=1.0)
+    helpers = r > 0
+    best = float(np.max(r * N))  # the best single muscle's moment at full strength, N·m
+    full = float(r[helpers] @ N[helpers])
+    prob = RecruitmentProblem(C_muscle=r[None, :], d=[min(1.5 * best, 0.9 * full)], strength=N)
+    assert 1.5 * best < 0.9 * full  # one muscle cannot, all of them can
+    linear = recruit(prob, "linear")
+    assert linear.activations.max() <= 1.0 + 1e-9 and linear.max_residual < 1e-6
+    assert recruit(prob, "linear:upper_bound=false").activations.max() > 1.0 + 1e-6
+    prob95 = RecruitmentProblem(C_muscle=r[None, :], d=[0.95 * full], strength=N)
+    assert recruit(prob95, "quadratic").activations.max() > 1.0 + 1e-6
+    assert recruit(prob95, "quadratic:upper_bound=true").activations.max() <= 1.0 + 1e-9
+
+
+def test_polynomial_p1_is_the_linear_criterion():
+    for seed in range(3):
+        prob = random_problem(seed, m=5, n=20, k=2)
+        lin = Recruiter("linear").solve(prob)
+        p1 = Recruiter("polynomial:p=1,upper_bound=true").solve(prob)
+        assert p1.activations.sum() == pytest.approx(lin.activations.sum(), rel=1e-7)
+        assert p1.max_residual < 1e-6
+
+
 def chain_problem(levels=6, per_level=5, seed=3, unilateral=None):
     """A serial chain (joint reactions couple neighbouring bodies: one elimination block)."""
     import importlib.util
@@ -208,6 +244,57 @@ def test_unilateral_contact_cannot_pull():
     assert np.all(push.forces <= 1e-9)
 
 
+def test_a_reused_recruiter_tells_a_contact_from_a_free_reaction():
+    """The unilateral flags are part of the compiled problem's structure: one Recruiter that
+    solved the contact version must answer the free version as a fresh one does."""
+    C, N = np.array([[-1.0, -1.0]]), np.array([100.0, 100.0])
+    contact = RecruitmentProblem(C_muscle=C, d=[-30.0], strength=N, C_reaction=[[1.0]],
+                                 unilateral=[True])
+    free = RecruitmentProblem(C_muscle=C, d=[-30.0], strength=N, C_reaction=[[1.0]])
+    reused = Recruiter("polynomial")
+    np.testing.assert_allclose(reused.solve(contact).forces, [15.0, 15.0], atol=1e-6)
+    again = reused.solve(free)
+    assert again.reactions[0] == pytest.approx(-30.0, abs=1e-6)
+    np.testing.assert_allclose(again.forces, 0.0, atol=1e-6)
+    np.testing.assert_allclose(again.forces, Recruiter("polynomial").solve(free).forces, atol=1e-9)
+
+
+def test_a_reused_recruiter_over_changing_values_equals_a_fresh_one():
+    """Six problems of one structure (same patterns), other values: the compiled problem and its
+    warm start are re-used, the answers must be those of a fresh Recruiter."""
+    reused = Recruiter("polynomial")
+    for seed in range(6):
+        prob = random_problem(seed)  # same m, n, k; patterns differ from seed to seed
+        pattern = RecruitmentProblem(C_muscle=random_problem(0).C_muscle, d=prob.d,
+                                     strength=prob.strength,
+                                     C_reaction=random_problem(0).C_reaction * (1 + 0.1 * seed))
+        for p in (prob, pattern):
+            a, b = reused.solve(p), Recruiter("polynomial").solve(p)
+            np.testing.assert_allclose(a.forces, b.forces, atol=1e-6 * p.strength.max())
+            np.testing.assert_allclose(a.reactions, b.reactions, atol=1e-6 * p.strength.max())
+
+
+@pytest.mark.parametrize("given, words", [
+    ([True, False, True], "3 flags for 2"),     # a mask of the wrong length is not [1, 0, 1]
+    ([True], "1 flags for 2"),
+    ([2], "not a reaction name or a column index 0 … 1"),
+    ([-1], "not a reaction name or a column index"),
+    ([0.5], "not a reaction name"),
+    (["nope"], "unknown reaction 'nope'"),
+])
+def test_unilateral_flags_indices_or_names_are_checked(given, words):
+    C, N = np.array([[-1.0, -1.0]]), np.array([100.0, 100.0])
+    with pytest.raises(ValueError, match=words):
+        RecruitmentProblem(C_muscle=C, d=[-30.0], strength=N, C_reaction=[[1.0, 0.5]],
+                           unilateral=given)
+    ok = RecruitmentProblem(C_muscle=C, d=[-30.0], strength=N, C_reaction=[[1.0, 0.5]],
+                            reactions=["a", "b"], unilateral=[1])
+    assert ok.unilateral.tolist() == [False, True]
+    assert RecruitmentProblem(C_muscle=C, d=[-30.0], strength=N, C_reaction=[[1.0, 0.5]],
+                              reactions=["a", "b"], unilateral=["a"]).unilateral.tolist() == \
+        [True, False]
+
+
 def test_reserves_per_equation_and_per_column():
     C = np.array([[0.05, 0.04, 0.0], [1.0, -1.0, 0.5]])
     N = np.full(3, 300.0)
@@ -223,6 +310,45 @@ def test_reserves_per_equation_and_per_column():
         reserve_strength=10.0, **base))
     assert col.problem.reserve_labels == ("motor:L4L5.rz",)
     assert col.reserves[0] == pytest.approx(-10.0, abs=1e-6)
+
+
+def test_reserves_of_both_kinds_in_label_order_and_the_residual_in_newtons():
+    """A reserve on an equation and a reserve column of one's own, strength 10 N·m: the
+    result lists them in ``reserve_labels`` order, and ``problem.residual`` of the answer's
+    forces and reserves (N, N·m, not activations) is the answer's residual, ≈ 0."""
+    C = np.array([[0.05, 0.04, 0.0], [1.0, -1.0, 0.5]])
+    prob = RecruitmentProblem(C_muscle=C, d=[-10.0, 5.0], strength=np.full(3, 300.0),
+                              equations=["L4L5.Mz", "L4L5.Fx"], reserves=["L4L5.Fx"],
+                              C_reserve=[[1.0], [0.0]], reserve_names=["motor:L4L5.rz"],
+                              reserve_strength=10.0)
+    assert prob.reserve_labels == ("reserve:L4L5.Fx", "motor:L4L5.rz")
+    res = Recruiter("polynomial").solve(prob)
+    assert res.reserves[0] == pytest.approx(0.0, abs=1e-6)  # the muscles can push along Fx
+    assert res.reserves[1] == pytest.approx(-10.0, abs=1e-6)  # none can extend: the motor does
+    back = prob.residual(res.forces, res.reactions, res.reserves)
+    np.testing.assert_allclose(back, res.residual, atol=1e-9)
+    assert np.abs(back).max() < 1e-6
+
+
+@pytest.mark.parametrize("change, words", [
+    (dict(strength=[100.0, 0.0]), "strength must be 2 finite positive"),
+    (dict(strength=[100.0, np.nan]), "strength must be 2 finite positive"),
+    (dict(strength=[100.0]), "strength must be 2 finite positive"),
+    (dict(C_muscle=[[1.0, np.nan]]), "C_muscle has non-finite entries"),
+    (dict(C_muscle=sp.csc_array(np.array([[1.0, np.inf]]))), "C_muscle has non-finite entries"),
+    (dict(d=[np.inf]), "d must be 1 finite numbers"),
+    (dict(d=[1.0, 2.0]), "d must be 1 finite numbers"),
+    (dict(C_reaction=[[1.0], [2.0]]), "C_reaction has 2 rows, expected 1"),
+    (dict(reserves=["eq7"]), "reserves name unknown equations: eq7"),
+    (dict(reserves="all", reserve_strength=-1.0), "reserve_strength must be positive"),
+    (dict(reserves="all", reserve_strength=np.nan), "reserve_strength must be positive"),
+    (dict(muscles=["a"]), "1 muscle names for 2 muscles"),
+    (dict(muscle_data={"volume": [1e-4]}), "muscle_data\\['volume'\\] must have 2 entries"),
+])
+def test_a_malformed_problem_is_a_value_error_naming_it(change, words):
+    base = dict(C_muscle=[[1.0, -1.0]], d=[5.0], strength=[100.0, 100.0])
+    with pytest.raises(ValueError, match=words):
+        RecruitmentProblem(**{**base, **change})
 
 
 def test_infeasible_names_worst_equations():

@@ -208,3 +208,66 @@ def test_shipped_lumbar_small_fdk_reactions():
     assert res.residual < 1e-8
     # a flexed trunk under the 350 N load needs an extensor moment at L4L5 (+z: extension)
     assert res.motors["L4L5.rz"] > 1.0
+
+
+def test_a_set_of_motors_is_exactly_those_and_fdk_forces_are_reported_as_motors():
+    """``motors=[names]`` puts motors on those driven measures only, whatever their reaction
+    flags (the pendulum's hinge.rz has reaction on); a name that is not a driven measure is a
+    ValueError. `inverse_dynamics` reports FDK supplementary forces among the motors."""
+    import spinekit
+
+    model = pendulum()
+    st = K.solve_frame(model, 0.5)
+    assert "hinge.rz" in reaction_columns(model, st, motors=None)[1]
+    assert "hinge.rz" not in reaction_columns(model, st, motors=[])[1]
+    with pytest.raises(ValueError, match="not driven: hinge.tx, nope.rz"):
+        reaction_columns(model, st, motors=["nope.rz", "hinge.tx"])
+    lumbar = spinekit.load_model(os.path.join(ROOT, "models", "xml", "examples", "lumbar_small.xml"))
+    st = K.solve_frame(lumbar, 0.0, {"lumbar-flexion": (math.radians(20), 0.0, 0.0)})
+    _, names, kinds = reaction_columns(lumbar, st, motors=["L4L5.rz"])
+    motors = [n for n, k in zip(names, kinds) if k == "motor"]
+    assert motors == ["L4L5.rz"]
+    res = inverse_dynamics(lumbar, st)
+    fdk = [n for n, k in zip(res.equilibrium.reaction_names, res.equilibrium.reaction_kinds) if k == "fdk"]
+    assert {"L5S1.tx", "L4L5.ty"} <= set(fdk)
+    for n in fdk:
+        assert res.motors[n] == res.reactions[n]
+    assert res.motors["L4L5.ty"] > 300.0  # the trunk's weight and the 350 N load press on L4L5
+
+
+@pytest.mark.parametrize("smooth", [False, True])  # constant rate; then accelerating too
+def test_spinning_body_gyroscopic_and_centripetal_terms_in_closed_form(smooth):
+    """A body with products of inertia and an offset COM turned about a fixed tilted axis a
+    (rz, rx constant; ry driven) by a six-dof joint with every measure driven: the joint's
+    wrench on the body equals Newton–Euler in closed form, ω = θ̇·a, α = θ̈·a:
+    F = m(a_c − g), a_c = α×r_c + ω×(ω×r_c); M (about the body origin)
+    = I_w·α + ω×(I_w·ω) + r_c × F, I_w = R·I·Rᵀ. The gyroscopic term ω×(I_w·ω) is nonzero
+    only because the axis is not principal. Units: kg, m, s, N, N·m."""
+    from spinekit.core.results import child_wrench
+    from spinekit.core.spatial import rot_zxy
+
+    rz, rx = 0.3, -0.2
+    theta = drv.ramp(0.0, 1.0, 0.0, 3.0, smooth=smooth)  # rad, up to 3 rad/s (5.6 with smooth)
+    driven = {"tx": drv.constant(0.0), "ty": drv.constant(0.0), "tz": drv.constant(0.0),
+              "rz": drv.constant(rz), "rx": drv.constant(rx), "ry": theta}
+    m, c = 2.5, np.array([0.04, -0.03, 0.05])
+    body = Body("top", m, com=tuple(c), inertia=(0.02, 0.03, 0.025, 0.004, -0.003, 0.006))
+    model = Model("spin", (body,), (_joint("J", "six-dof", "ground", "top", driven=driven),))
+    for t in (0.3, 0.55):
+        st = K.solve_frame(model, t)
+        res = inverse_dynamics(model, st, motors="all")
+        assert res.residual < 1e-9
+        F, M = child_wrench(model, st.poses, "J", [res.reactions[f"J.{q}"] for q in MEASURES])
+        R = st.poses.pose("top")[1]
+        axis = rot_zxy((rz, rx, 0.0)) @ np.array([0.0, 1.0, 0.0])
+        np.testing.assert_allclose(R, rot_zxy((rz, rx, st.measure("J", "ry"))), atol=1e-12)
+        w, al = st.rate("J", "ry") * axis, st.accel("J", "ry") * axis
+        assert (abs(st.accel("J", "ry")) > 1.0) == smooth
+        Iw = R @ body.inertia_matrix @ R.T
+        rc = R @ c
+        ac = np.cross(al, rc) + np.cross(w, np.cross(w, rc))
+        F_ref = m * (ac - np.array([0.0, -9.81, 0.0]))
+        M_ref = Iw @ al + np.cross(w, Iw @ w) + np.cross(rc, F_ref)
+        assert np.linalg.norm(np.cross(w, Iw @ w)) > 1e-3  # the term this test is about
+        np.testing.assert_allclose(F, F_ref, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(M, M_ref, rtol=1e-10, atol=1e-10)

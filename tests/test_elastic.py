@@ -234,6 +234,29 @@ def test_elastic_virtual_work_of_bushings_and_torsional_springs():
     # measure_forces sums the laws on each joint measure
     mf = el.measure_forces
     assert mf["J2.rx"] == pytest.approx(el.bushing_forces[1, 4] + el.torsional_forces[1])
+    ks = el.measure_stiffness  # and the stiffnesses: b2's rx law (15 N·m/rad) plus t2's 3 N·m/rad
+    assert ks["J2.rx"] == pytest.approx(el.bushing_stiffness[1, 4] + el.torsional_stiffness[1])
+    assert ks["J2.rx"] == pytest.approx(15.0 + 3.0) and ks["J3.rz"] == pytest.approx(7.0)
+
+
+def test_bushing_wrenches_are_the_measure_forces_as_a_wrench_on_the_child():
+    """``bushing_wrenches`` (force on the child at its frame origin, moment; world) equals
+    Jbᵀτ of the bushing's generalized forces, by `results.frame_wrench` (its own Jacobian)."""
+    from spinekit.core.results import frame_wrench
+
+    model = mixed_model()
+    poses = _random_poses(model, np.random.default_rng(5))
+    el = elastic_forces(model, poses)
+    for e, b in enumerate(model.bushings):
+        if b.joint:
+            j = model.joint(b.joint)
+            ends = (j.parent, j.parent_frame, j.child, j.child_frame)
+        else:
+            ends = (b.parent, b.parent_frame, b.child, b.child_frame)
+        F, M = frame_wrench(model, poses, *ends, el.bushing_forces[e])
+        assert np.abs(F).max() > 1.0  # deflected: a test that can see a sign
+        np.testing.assert_allclose(el.bushing_wrenches[e, :3], F, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(el.bushing_wrenches[e, 3:], M, rtol=1e-10, atol=1e-10)
 
 
 def test_bushing_between_frames_equals_bushing_on_the_joint():
@@ -307,14 +330,17 @@ def test_bushing_polynomial_terms_force_stiffness_energy():
     assert ep == pytest.approx(-em, rel=1e-9)
 
 
-def test_torsional_spring_law_and_rotation_wrap():
-    model = _one_joint_model(bushing=False, torsional=(TorsionalSpring("t", "J", "ry", 5.0, rest=3.0),))
-    el = elastic_forces(model, _poses_for(model, (0, 0, 0, 0, 0, -3.0)))  # −3 − 3 wraps to 2π − 6
+@pytest.mark.parametrize("measure", ["rz", "ry"])  # rx, the middle Cardan angle, stays within ±π/2
+def test_torsional_spring_law_and_rotation_wrap(measure):
+    model = _one_joint_model(bushing=False, torsional=(TorsionalSpring("t", "J", measure, 5.0, rest=3.0),))
+    values = np.zeros(6)
+    values[MEASURES.index(measure)] = -3.0
+    el = elastic_forces(model, _poses_for(model, values))  # −3 − 3 wraps to 2π − 6
     d = 2 * math.pi - 6.0
     assert el.torsional_forces[0] == pytest.approx(-5.0 * d, rel=1e-9)
     assert el.torsional_stiffness[0] == 5.0
     assert el.torsional_energy[0] == pytest.approx(2.5 * d * d, rel=1e-9)
-    assert el.measure_stiffness == {"J.ry": 5.0}
+    assert el.measure_stiffness == {f"J.{measure}": 5.0}
 
 
 def test_spring_tension_only_zero_when_slack_and_push_otherwise():

@@ -147,3 +147,40 @@ def test_a_hand_load_rule_without_bodies_is_an_error(tmp_path):
         spinekit.load_model(str(p))
     (d,) = [d for d in e.value.diagnostics if d.code == "M215"]
     assert "hand-load-rule names no bodies" in d.message and d.line > 0
+
+
+def test_a_load_picked_up_and_arms_rested_later_are_read_at_their_time(rib):
+    """A hand load from t = 0.5 s on, an armrest carrying half the arms from t = 0.5 s on:
+    hand_points reads both at the frame's time, not at the start."""
+    from spinekit.core.task import Support
+
+    P = neutral_poses(rib)
+    pos = (0.4, 0.3, 0.0)
+    task = Task("pick-up", subject_mass=70.0, hand_loads=(HandLoad(0.0, 0.0, pos), HandLoad(0.5, 10.0, pos)),
+                supports=(Support(("arms",), 0.5, time=0.5),))
+    arm = rib.hand_load_rule.arm_mass_fraction * 70.0
+    for t, hand, arms in [(0.0, 0.0, arm), (0.49, 0.0, arm), (0.5, 10.0, 0.5 * arm), (1.0, 10.0, 0.5 * arm)]:
+        hp = hand_points(rib, P, task, t)
+        assert hp["hand_mass"] == hand and hp["arm_mass"] == pytest.approx(arms), t
+        F, _ = _resultant(hand_loads(rib, P, task, t), np.zeros(3))
+        assert F == pytest.approx((hand + arms) * G, abs=1e-12), t
+
+
+def test_hanging_hands_forward_of_the_shoulder_and_a_rule_without_shoulder(rib):
+    P = neutral_poses(rib)
+    hanging = np.array([0.1, -0.55, 0.0])  # arms held a little forward, m
+    rule = dataclasses.replace(rib.hand_load_rule, hanging_hands=tuple(hanging))
+    m = dataclasses.replace(rib, hand_load_rule=rule)
+    hp = hand_points(m, P, _task(mass=60.0))
+    assert hp["hands"] == pytest.approx(hp["shoulder"] + hanging)
+    assert hp["arms_com"] == pytest.approx(hp["shoulder"] + rule.arm_com_fraction * hanging)
+    W = rule.arm_mass_fraction * 60.0 * G
+    _, M = _resultant(hand_loads(m, P, _task(mass=60.0)), np.zeros(3))
+    assert M == pytest.approx(np.cross(hp["arms_com"], W), abs=1e-12)
+    no_shoulder = dataclasses.replace(rib, hand_load_rule=dataclasses.replace(rule, shoulder=("", "")))
+    with pytest.raises(ValueError, match="arm mass but no shoulder point"):
+        hand_points(no_shoulder, P, _task(mass=60.0))
+    # a hand-held load without a shoulder is fine when the rule has no arm mass
+    light = dataclasses.replace(rib, hand_load_rule=dataclasses.replace(rule, shoulder=("", ""),
+                                                                        arm_mass_fraction=0.0))
+    assert hand_points(light, P, _task(mass=60.0, load=5.0))["arm_mass"] == 0.0

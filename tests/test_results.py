@@ -156,7 +156,32 @@ def test_joint_loads_csv_columns_are_the_named_components():
 def test_idp_arithmetic():
     # 800 N on Wilke's 1800 mm² L4-L5 disc with k = 1.5: 0.667 MPa
     assert idp_mpa(800.0, 1800e-6, 1.5) == pytest.approx(0.6666666667)
+    assert idp_mpa(800.0, 1800e-6) == pytest.approx(0.6666666667)  # Nachemson's 1.5 by default
+    assert idp_mpa(800.0, 1800e-6, 1.0) == pytest.approx(0.4444444444)
     assert idp_mpa(0.0, 1e-3) == 0.0
+
+
+def test_disc_frame_reads_each_bodys_own_frame():
+    """Joint frames of different names (``inf`` on the inferior body, ``sup`` on the superior)
+    and a decoy frame named ``sup`` on the inferior body: the disc frame is halfway between the
+    frames the joint names, not those of the other name."""
+    from spinekit.core.posture import tree_poses
+
+    alpha, beta = math.radians(20.0), math.radians(10.0)
+    lo = Body("lo", 1.0, inertia=(0.01,) * 3 + (0,) * 3, pos=(0, 0, 0), orientation=(0, 0, 0),
+              frames=(Frame("inf", (0.01, 0.05, 0.0), (alpha, 0.0, 0.0)),
+                      Frame("sup", (0.0, 0.3, 0.0), (-1.0, 0.4, 0.2))))
+    up = Body("up", 1.0, inertia=(0.01,) * 3 + (0,) * 3,
+              frames=(Frame("sup", (0.0, -0.02, 0.0), (0.0, 0.0, 0.0)),
+                      Frame("inf", (0.0, 0.1, 0.0), (0.7, -0.3, 0.0))))
+    weld = Joint("g", "weld", "ground", "lo", measures=tuple(MeasureSpec(n, "constrained") for n in MEASURES))
+    j = Joint("disc", "six-dof", "lo", "up", "inf", "sup", tuple(MeasureSpec(n, "free") for n in MEASURES))
+    m = Model("named", (lo, up), (weld, j))
+    poses = tree_poses(m, {"disc": np.array([0, 0, 0, beta, 0, 0])})
+    origin, R = disc_frame(m, poses, "disc")
+    assert np.allclose(R, rot_zxy((alpha + beta / 2, 0.0, 0.0)), atol=1e-12)
+    rb, Rb = poses.pose("up")
+    assert origin == pytest.approx(rb + Rb @ np.array([0.0, -0.02, 0.0]), abs=1e-12)
 
 
 def test_output_folder_is_atomic(tmp_path):

@@ -99,6 +99,10 @@ class _Structure:
         on = set()
         if motors not in (None, "all", "none") and not isinstance(motors, str):
             on = set(motors)
+        unknown = on - {f"{j.name}.{MEASURES[m]}" for k, j in enumerate(model.joints)
+                        for m, (role, _) in enumerate(kin.roles[k]) if role == "driven"}
+        if unknown:
+            raise ValueError(f"motors names measures that are not driven: {', '.join(sorted(unknown))}")
         rj, rm, kinds, names = [], [], [], []
         for k, j in enumerate(model.joints):
             for m, (role, spec) in enumerate(kin.roles[k]):
@@ -206,7 +210,8 @@ def reaction_columns(model: Model, state_or_poses, motors=None) -> tuple[sp.csc_
     """C_reaction (6n × r) = Φ_qᵀ of the reaction measures, their names and kinds.
 
     ``motors``: None (driven measures with ``reaction`` True), "all" (every driven measure),
-    "none", or a collection of "joint.measure" names switched on in addition."""
+    "none", or a collection of driven "joint.measure" names: exactly those get a motor (their
+    ``reaction`` flags are not read). Constrained and FDK measures always have their columns."""
     st = _structure(model, motors)
     poses = getattr(state_or_poses, "poses", state_or_poses)
     _, JA, JB = st.kin.geometry(poses.r, poses.R)

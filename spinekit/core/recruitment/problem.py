@@ -198,7 +198,9 @@ class RecruitmentProblem:
         if given is None:
             return np.zeros(k, dtype=bool)
         items = list(given) if not isinstance(given, np.ndarray) else list(given.ravel())
-        if len(items) == k and all(isinstance(x, (bool, np.bool_)) for x in items):
+        if items and all(isinstance(x, (bool, np.bool_)) for x in items):
+            if len(items) != k:  # not indices 0 and 1: a mask of the wrong length
+                raise ValueError(f"unilateral has {len(items)} flags for {k} reaction columns")
             return np.array(items, dtype=bool)
         mask = np.zeros(k, dtype=bool)
         names = {nm: i for i, nm in enumerate(self.reactions)}
@@ -207,8 +209,11 @@ class RecruitmentProblem:
                 if x not in names:
                     raise ValueError(f"unilateral names unknown reaction '{x}'")
                 mask[names[x]] = True
-            else:
+            elif isinstance(x, (int, np.integer)) and 0 <= x < k:
                 mask[int(x)] = True
+            else:
+                raise ValueError(f"unilateral: {x!r} is not a reaction name or a column index "
+                                 f"0 … {k - 1}")
         return mask
 
     # -- sizes and derived matrices --------------------------------------------------------
