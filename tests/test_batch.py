@@ -75,6 +75,18 @@ def test_bad_grids_are_reported(text, code):
     assert str(col.errors[0]).startswith("s.xml:7: " + code + ": parameter 'flexion'")
 
 
+@pytest.mark.parametrize("text, says", [
+    ("0:1e200:1e-10", "has about 1e+210 values"),   # was a 211-digit number
+    ("0:1e308:1e-300", "has too many values"),      # span/step overflows (was an OverflowError)
+    ("0:1e9:1", "has about 1e+09 values"),
+])
+def test_a_huge_range_is_y406_with_a_readable_count(text, says):
+    col = Collector("s.xml")
+    assert batch.parse_values(text, "flexion", col, line=7) == ()
+    (d,) = col.errors
+    assert d.code == "Y406" and says in d.message and len(d.message) < 120, d.message
+
+
 def test_study_file_problems_have_lines_and_codes(tmp_path):
     task = _task(tmp_path / "t.xml")
     path = _study(tmp_path / "s.xml", """<grid>

@@ -254,6 +254,18 @@ def test_exporters_say_the_model_the_options_and_the_output_file_together(tmp_pa
     assert f"{tmp_path}:0: X012: cannot write the output file: it is a folder" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("text", ["nan", "inf", "-infinity"])  # xs:double knows NaN and INF only
+def test_a_non_finite_number_the_schema_does_not_know_is_m208_alone(tmp_path, capsys, text):
+    """Lower-case nan and inf were S104 'is not a number' (the schema) and M208 'is not a
+    finite number' (the reader) on the same attribute: now the M208 only."""
+    model = tmp_path / "m.xml"
+    model.write_text(f'<model name="m">\n<body name="a" mass="{text}" com="0 0 0" inertia="1 1 1 0 0 0"/>\n'
+                     '<joint name="j" type="weld" parent="ground" child="a"/>\n</model>\n', encoding="utf-8")
+    assert main(["validate", str(model)]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"{model}:2: M208: <body> attribute 'mass': {text} is not a finite number"], err
+
+
 def test_small_input_problems_are_located_and_said_once(tmp_path, capsys):
     """The reference subject's problem at its line (was line 0); a NaN inertia is M208 only (a
     spurious M206 'principal moments 0, 0, 0' followed); two task loads of one name are T401; a

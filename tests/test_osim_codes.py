@@ -510,6 +510,19 @@ def test_w853_newer_version_read_as_40000(tmp_path, capsys):
         assert not [d for d in warnings0 if d.code == "W853"], version
 
 
+@pytest.mark.parametrize("mass, says", [("nan", "<mass>: numbers must be finite"),
+                                         ("heavy", "<mass>: 'heavy' is not a list of numbers")])
+def test_e827_a_mass_that_is_not_a_number_is_said_once(mass, says, tmp_path, capsys):
+    """<mass>nan</mass> was E827 twice: 'numbers must be finite' and 'has no <mass>'."""
+    body = _OB.format(n="a", inner="").replace("<mass>1</mass>", f"<mass>{mass}</mass>")
+    text = _osim(body, _pin("j", "/ground", "/bodyset/a", '<Coordinate name="q"/>'))
+    path = tmp_path / "m.osim"
+    path.write_text(text)
+    assert main(["import-osim", str(path), "-o", str(tmp_path / "m.xml")]) == 1
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "E827" in ln]
+    assert err == [f"{path}:{_line(text, '<mass>')}: E827: {says}"], err
+
+
 @pytest.mark.parametrize("mass, says", [(None, "body 'a' has no <mass>"), ("-10", "body 'a': <mass> -10 kg is negative")])
 def test_e827_a_body_without_mass_or_with_a_negative_one(mass, says, tmp_path, capsys):
     """OpenSim refuses a body without <mass> or with a negative one (Body::getMassProperties);

@@ -120,3 +120,28 @@ def test_large_coefficients_and_small_tolerances(tmp_path):
     with pytest.raises(SpinekitError) as e:
         load_model(t)
     assert [d.code for d in e.value.diagnostics] == ["M215"] and "at least 0.0001" in str(e.value)
+
+
+def test_a_file_in_a_declared_single_byte_encoding_is_read_as_declared(tmp_path):
+    """A model saved as ISO-8859-1 (or Windows-1252) that says so is read: before, X003 said
+    'not UTF-8 text' without naming the declaration. Bytes the declared encoding cannot hold
+    are X003 naming it; undeclared Latin-1 bytes stay X003 (tests/bad_inputs/latin1_bytes.xml)."""
+    from spinekit.core.errors import SpinekitError
+
+    src = open(os.path.join(ROOT, "models", "xml", "examples", "lumbar_small.xml"), encoding="utf-8").read()
+    src = src.split("?>", 1)[1] if src.startswith("<?xml") else src
+    body = src.replace("<model ", "<!-- Müller, Lumbalsegment (Wirbelsäule) -->\n<model ", 1)
+    want = spinekit.load_model(os.path.join(ROOT, "models", "xml", "examples", "lumbar_small.xml"))
+    for name, codec in [("ISO-8859-1", "latin-1"), ("windows-1252", "cp1252"), ("latin1", "latin-1")]:
+        p = tmp_path / f"{codec}.xml"
+        p.write_bytes(f'<?xml version="1.0" encoding="{name}"?>'.encode() + body.encode(codec))
+        assert "Müller".encode(codec) in p.read_bytes() and "Müller".encode("utf-8") not in p.read_bytes()
+        got = spinekit.load_model(str(p))
+        assert [b.name for b in got.bodies] == [b.name for b in want.bodies]
+        assert got.bodies[0].mass == want.bodies[0].mass
+    p = tmp_path / "ascii.xml"
+    p.write_bytes(b'<?xml version="1.0" encoding="US-ASCII"?>\n' + body.encode("latin-1"))
+    with pytest.raises(SpinekitError) as e:
+        spinekit.load_model(str(p))
+    (d,) = e.value.diagnostics
+    assert d.code == "X003" and "not US-ASCII text, as its declaration says" in d.message and d.line >= 2

@@ -158,6 +158,10 @@ def _parse_range(item: str) -> list[float] | str:
     span = stop - start
     if span != 0 and (span > 0) != (step > 0):
         return f"range '{item}': step {parts[2].strip()} does not lead from {parts[0].strip()} to {parts[1].strip()}"
+    count = span / step + 1.0  # may overflow to inf: 0:1e308:1e-300
+    if count > MAX_RUNS + 1:
+        about = f"about {count:.3g}" if math.isfinite(count) else "too many"
+        return f"range '{item}' has {about} values; the limit is {MAX_RUNS}"
     n = int(math.floor(span / step + 1e-9)) + 1
     if n > MAX_RUNS:
         return f"range '{item}' has {n} values; the limit is {MAX_RUNS}"

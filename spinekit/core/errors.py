@@ -91,27 +91,31 @@ class Collector:
 
     def __init__(self, file: str):
         self.file = file
-        self._items: list[Diagnostic] = []
+        self._items: list[tuple[tuple, Diagnostic]] = []  # ((line, code, key or message), diagnostic)
         self._seen: set[tuple] = set()
         self.schema_refs: set[tuple[int, str]] = set()  # (line, code) the XSD key checks reported
 
     def add(self, line: int | None, code: str, message: str, severity: str = "error",
-            key: str | None = None) -> None:
+            key: str | None = None, supersedes: str = "") -> None:
         """Record a problem; with ``key`` (e.g. an attribute name) a second report of the same
-        code on the same line and key is dropped (the XSD and Python checks may both see it)."""
-        key = (line or 0, code, message if key is None else "key:" + key)
-        if key in self._seen:
+        code on the same line and key is dropped (the XSD and Python checks may both see it),
+        and ``supersedes`` drops an earlier, vaguer report of that code on the line and key."""
+        if supersedes and key is not None:
+            old = (line or 0, supersedes, "key:" + key)
+            self._items = [(k, d) for k, d in self._items if k != old]
+        seen = (line or 0, code, message if key is None else "key:" + key)
+        if seen in self._seen:
             return
-        self._seen.add(key)
-        self._items.append(Diagnostic(self.file, line or 0, code, message, severity))
+        self._seen.add(seen)
+        self._items.append((seen, Diagnostic(self.file, line or 0, code, message, severity)))
 
     @property
     def errors(self) -> list[Diagnostic]:
-        return [d for d in self._items if d.severity == "error"]
+        return [d for _, d in self._items if d.severity == "error"]
 
     @property
     def warnings(self) -> list[Diagnostic]:
-        return [d for d in self._items if d.severity == "warning"]
+        return [d for _, d in self._items if d.severity == "warning"]
 
     def raise_if_errors(self) -> None:
         """Raise every error recorded (by line, then code) as one SpinekitError; warnings stay."""

@@ -91,6 +91,9 @@ def read_xml(path: str, root_name: str, col: Collector):
 _UTF16_BOMS = (b"\xff\xfe", b"\xfe\xff")
 _DECLARED = re.compile(r"""\A<\?xml\b[^?>]*?\bencoding\s*=\s*(["'])([^"'<>]*)\1""")
 _UTF16_NAME = re.compile(r"utf-?16(le|be)?", re.IGNORECASE)
+#: declared single-byte encodings read as declared (ISO-8859-x, Latin-x, Windows-125x, ASCII)
+_SINGLE_BYTE = re.compile(r"iso[-_ ]?8859[-_ ]?\d{1,2}|latin[-_ ]?\d{1,2}|(windows|cp)[-_ ]?125\d|(us[-_ ]?)?ascii",
+                          re.IGNORECASE)
 
 
 def _declared_encoding(text: str, utf16: bool, col: Collector) -> str | None:
@@ -112,6 +115,8 @@ def _declared_encoding(text: str, utf16: bool, col: Collector) -> str | None:
         col.add(1, "X003", f"the file has a UTF-16 byte-order mark but declares encoding \"{name}\": "
                 "declare UTF-16, or save it as UTF-8 text")
         return None
+    if _SINGLE_BYTE.fullmatch(name):  # decoded as declared (`parse_bytes`): now UTF-8 text
+        return text[: m.start(2)] + "UTF-8" + text[m.end(2):]
     return text
 
 
@@ -142,13 +147,21 @@ def parse_bytes(data: bytes, root_name: str, col: Collector):
         col.add(0, "X003", "file is binary, not XML text")
         return None
     encoding = "utf-16" if utf16 else "utf-8-sig"
+    declared = None if utf16 else _DECLARED.match(data[:512].decode("latin-1"))  # the declaration is ASCII
+    if declared and _SINGLE_BYTE.fullmatch(declared.group(2).strip()):
+        encoding = declared.group(2).strip()
     try:
         text = data.decode(encoding)
+    except LookupError:
+        col.add(1, "X003", f"the file declares encoding \"{encoding}\", which this Python cannot decode: "
+                "save it as UTF-8 text and declare UTF-8")
+        return None
     except UnicodeDecodeError as exc:
         # newlines counted in the decoded text: UTF-16 bytes hold 0x0A in other characters too
         line = data[: exc.start].decode(encoding, errors="replace").count("\n") + 1
         col.add(line, "X003", "file has a UTF-16 byte-order mark but is not valid UTF-16 text" if utf16
-                else "file is not UTF-8 text (binary data?)")
+                else "file is not UTF-8 text (binary data?)" if encoding == "utf-8-sig"
+                else f"file is not {encoding} text, as its declaration says: save it as UTF-8 text")
         return None
     if not text.strip():
         col.add(0, "X002", "file is empty")
@@ -335,7 +348,8 @@ class _Reader:
             self.col.add(el.sourceline, "S104", f"<{el.tag}> attribute '{attr}': '{text}' is not a number", key=attr)
             return None
         if not math.isfinite(v):
-            self.col.add(el.sourceline, "M208", f"<{el.tag}> attribute '{attr}': {text} is not a finite number")
+            self.col.add(el.sourceline, "M208", f"<{el.tag}> attribute '{attr}': {text} is not a finite number",
+                         key=attr, supersedes="S104")  # the schema's "not a number" says less
             return None
         return v
 

@@ -605,7 +605,9 @@ class _Importer:
 
     def body_inertials(self, name, b):
         mass = self.num(b, "mass")
-        if mass is None or mass < 0:  # OpenSim refuses both (Body::getMassProperties)
+        if mass is None and self.text(b, "mass") is not None:
+            mass = 0.0  # not a number: `nums` said so at its line
+        elif mass is None or mass < 0:  # OpenSim refuses both (Body::getMassProperties)
             self.fail(b, "E827", f"body '{name}' has no <mass>" if mass is None else
                       f"body '{name}': <mass> {mass:g} kg is negative")
             mass = 0.0
