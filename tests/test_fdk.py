@@ -479,6 +479,14 @@ def test_fdk_sensitivity_and_helpers():
     J = np.array([[1.0, 1.0], [1.0, 1.0]])
     assert singular_measures(J, ["a", "b"]) == ["a", "b"]
     assert singular_measures(np.eye(2), ["a", "b"]) == []
+    # a 100 N/m shear beside a 1e12 N/m compression is stiff, not "no stiffness" (was F602 on
+    # the shears); a zero beside it still is; a uniformly soft set is not zero
+    assert singular_measures(np.diag([100.0, 1e12, 100.0]), ["tx", "ty", "tz"]) == []
+    assert singular_measures(np.diag([0.0, 1e12, 100.0]), ["tx", "ty", "tz"]) == ["tx"]
+    assert singular_measures(np.diag([1e-8, 1e-8]), ["a", "b"]) == []
+    J = np.diag([100.0, 1e12])
+    J[0, 1] = J[1, 0] = 1e7  # coupled: K = [[100, 1e7], [1e7, 1e12]] is singular (det 0)
+    assert singular_measures(J, ["tx", "ty"]) == ["tx", "ty"]
 
 
 def test_fdk_study_outputs_carry_displacements(tmp_path):

@@ -355,16 +355,23 @@ def projected_residual(model, state, sens: Sensitivity, forces: np.ndarray, load
 # ----------------------------------------------------------------------------- Newton
 
 
+#: a stiffness row and column below this (N/m, N·m/rad) and below rtol × the largest entry is
+#: zero: the relative test alone called a 100 N/m disc shear "no stiffness" beside a 1e12 N/m
+#: compression (the diagonal scaling below compares such measures fairly)
+ZERO_STIFFNESS = 1e-6
+
+
 def singular_measures(J: np.ndarray, names, rtol: float = 1e-9) -> list[str]:
-    """Names of the FDK measures in the (near) null space of the k × k stiffness J: first the
-    measures with (near) zero rows and columns, else those that the null vectors involve."""
+    """Names of the FDK measures in the (near) null space of the k × k stiffness J (N/m,
+    N·m/rad): first the measures with (near) zero rows and columns, else those that the null
+    vectors of J, scaled to a unit diagonal, involve."""
     k = J.shape[0]
     if k == 0:
         return []
     scale = max(float(np.max(np.abs(J))), 1e-300)
+    floor = min(rtol * scale, ZERO_STIFFNESS)
     zero = [names[i] for i in range(k)
-            if np.max(np.abs(J[i]), initial=0.0) <= rtol * scale and
-            np.max(np.abs(J[:, i]), initial=0.0) <= rtol * scale]
+            if np.max(np.abs(J[i]), initial=0.0) <= floor and np.max(np.abs(J[:, i]), initial=0.0) <= floor]
     if zero:
         return zero
     # scale rows and columns to unit diagonal-ish magnitude so translations and rotations compare
