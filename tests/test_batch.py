@@ -931,6 +931,18 @@ def test_batch_never_writes_into_a_folder_it_did_not_write(tmp_path, capsys, mon
     with pytest.raises(SpinekitError) as exc:
         batch.check_output(other)
     assert "not a spinekit batch plan" in exc.value.diagnostics[0].message
+    # a single run's folder (or a comparison's) is said to be one, not "a folder spinekit did not write"
+    run = tmp_path / "run"
+    assert main(["run", MODEL, task, "-o", str(run), "--solver", "rigid"]) == 0
+    comparison = tmp_path / "cmp"
+    comparison.mkdir()
+    (comparison / "summary.json").write_text('{"solver": "rigid", "criterion": "polynomial", "models": []}')
+    for folder, says in ((run, "the output folder of a run (its manifest.json), not of a batch"),
+                         (comparison, "of a comparison or validation (its summary.json), not of a batch")):
+        with pytest.raises(SpinekitError) as exc:
+            batch.check_output(folder)
+        assert exc.value.diagnostics[0].code == "X009" and says in exc.value.diagnostics[0].message
+    capsys.readouterr()
 
 
 def test_a_run_with_other_options_is_run_again(tmp_path, capsys):

@@ -770,3 +770,19 @@ def test_a_used_fdk_solver_pickles_and_solves_alike():
     b = run_study(model, task, solver=clone)
     np.testing.assert_allclose([j.compression for j in b.frames[0].joint_loads],
                                [j.compression for j in a.frames[0].joint_loads], rtol=1e-6)
+
+
+def test_fdk_concurrent_refuses_the_options_only_fdk_has():
+    """inner_iterations, restart and partition were accepted by fdk-concurrent, listed by
+    `spinekit plugins` and written to the manifest, and did nothing: now P703."""
+    from spinekit.core import registry
+
+    cls = registry.load("solvers", "fdk-concurrent")
+    assert not {"inner_iterations", "restart", "partition"} & set(cls.option_defaults())
+    assert {"inner_iterations", "restart", "partition"} <= set(registry.load("solvers", "fdk").option_defaults())
+    for key, value in (("inner_iterations", "3"), ("restart", "false"), ("partition", "false")):
+        with pytest.raises(SpinekitError) as e:
+            registry.solver(f"fdk-concurrent:{key}={value}")
+        assert e.value.diagnostics[0].code == "P703" and f"has no option '{key}'" in str(e.value)
+    solver = registry.solver("fdk-concurrent:max_iterations=12")
+    assert solver.max_iterations == 12 and solver.get_params()["max_iterations"] == 12

@@ -445,3 +445,38 @@ def test_cli_build_says_which_table_value_has_no_source(tmp_path, capsys, monkey
     assert err.startswith("spinekit/data/thoracolumbar:0: U902: parameter table problem: discs.csv row 'T1T2': "
                           "'disc_area_mm2' has no source")
     assert "Traceback" not in err and not out.exists()
+
+
+def test_every_number_in_the_model_tables_has_its_source_text():
+    """Every cell that holds a number, read by a builder or not, has a non-empty source (or
+    note) cell in the column `SOURCE_COLUMNS` names for it (ribs.csv inclination_deg and
+    cartilage_length_mm, sternum.csv segment_length_mm and the rhythm.csv alternatives had
+    none mapped)."""
+    from spinekit.builders.tables import KEYS, NOT_VALUES, TableError, load_table
+
+    problems = []
+    for name in KEYS:
+        table = load_table("thoracolumbar", name)
+        for column in table.rows[0]:
+            if column.endswith(("_source", "_note", "_confidence")) or column in ("source", "note", "confidence") \
+                    or column in NOT_VALUES.get(name, ()):
+                continue
+            rows = [r for r in table.rows if _is_number(r[column])]
+            if not rows:
+                continue
+            try:
+                src = table.source_column(column)
+            except TableError as exc:
+                problems.append(str(exc))
+                continue
+            problems += [f"{name}.csv {r[next(iter(r))]}: {column} has no text in {src}"
+                         for r in rows if not r.get(src, "").strip()]
+    assert not problems, problems
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

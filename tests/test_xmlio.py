@@ -145,3 +145,24 @@ def test_a_file_in_a_declared_single_byte_encoding_is_read_as_declared(tmp_path)
         spinekit.load_model(str(p))
     (d,) = e.value.diagnostics
     assert d.code == "X003" and "not US-ASCII text, as its declaration says" in d.message and d.line >= 2
+
+
+def test_an_unknown_element_is_told_every_element_its_parent_takes(tmp_path):
+    """libxml2 lists at most ten expected elements: for <wobble/> in <model> the S101 hint left
+    out contact, disc, hand-load-rule and variable. An unknown element now gets the parent's
+    whole list from the schema (or a did-you-mean); a known one out of place keeps its hint."""
+    from spinekit.core.errors import SpinekitError
+    from spinekit.core.xmlio import schema_children
+
+    takes = schema_children("model.xsd")["model"]
+    assert {"contact", "disc", "hand-load-rule", "variable", "body"} <= set(takes) and len(takes) > 10
+    assert schema_children("task.xsd")["task"] and "posture" in schema_children("task.xsd")["task"]
+    cases = {"<wobble/>": "<wobble> is not expected here (<model> takes " + ", ".join(takes) + ")",
+             '<bodi name="b"/>': "<bodi> is not expected here; did you mean 'body'?"}
+    for element, says in cases.items():
+        p = tmp_path / "m.xml"
+        p.write_text(f'<model name="m">\n<body name="a" mass="1" com="0 0 0" inertia="1 1 1 0 0 0"/>\n'
+                     f'{element}\n<joint name="j" type="weld" parent="ground" child="a"/>\n</model>\n')
+        with pytest.raises(SpinekitError) as e:
+            spinekit.load_model(str(p))
+        assert [(d.line, d.code, d.message) for d in e.value.diagnostics] == [(3, "S101", says)]

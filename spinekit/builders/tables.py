@@ -27,15 +27,20 @@ SOURCE_COLUMNS: dict[str, dict[str, str]] = {
     "masses": {"mass_kg": "mass_source", "mass_fraction": "mass_source",
                "reference_body_mass_kg": "mass_source", "com_*": "com_note"},
     "ribs": {"rib_length_mm": "rib_length_source", "head_local_*": "head_local_note",
-             "tubercle_local_*": "tubercle_local_note", "p_*": "shape_note"},
-    "sternum": {"x_m": "description_source", "y_m": "description_source", "z_m": "description_source"},
+             "tubercle_local_*": "tubercle_local_note", "p_*": "shape_note",
+             "inclination_deg": "inclination_note", "cartilage_length_mm": "cartilage_note"},
+    "sternum": {"x_m": "description_source", "y_m": "description_source", "z_m": "description_source",
+                "segment_length_mm": "description_source"},
     "muscles": {"origin_*": "attachment_source", "insertion_*": "attachment_source",
                 "pcsa_cm2": "pcsa_source"},
-    "rhythm": {"share_*": "source"},
+    "rhythm": {"share_*": "source", "alt_*": "alt_source"},
     "ribcage_stiffness": {"stiffness_value": "source"},
     "specific_tension": {"specific_tension_n_per_cm2": "source"},
     "model_choices": {"value": "source"},
 }
+
+#: columns that hold numbers but are not values: indices and units
+NOT_VALUES = {"ribs": {"rib_number"}, "model_choices": {"unit"}}
 
 #: the key column of each table (rows are looked up by it)
 KEYS = {"vertebrae": "level", "discs": "joint", "masses": "segment", "ribs": "rib",

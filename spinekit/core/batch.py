@@ -1309,6 +1309,13 @@ def check_output(outdir, given: str | None = None) -> None:
         refuse(f"its {PLAN_FILE} is not a spinekit batch plan; give a new or empty folder")
     # hidden entries are a killed batch's lock and temporary files, or a file manager's
     foreign = sorted(e for e in entries if not e.startswith("."))
+    from spinekit.core.results import spinekit_json
+
+    for own in ("manifest.json", "summary.json"):  # a run's, a comparison's or a validation's
+        if own in foreign and spinekit_json(os.path.join(path, own), own):
+            refuse(f"it is the output folder of a {'run' if own == 'manifest.json' else 'comparison or validation'}"
+                   f" (its {own}), not of a batch; give a new or empty folder, or a batch's output folder to "
+                   "resume it")
     if foreign:
         listed = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
         refuse(f"it is a folder spinekit did not write (it holds {listed}, and no {PLAN_FILE}); "

@@ -252,7 +252,7 @@ _OUTPUT_SUFFIXES = (".csv", ".json", *PLOT_SUFFIXES)  # tables, manifests, plots
 CRASH_LOG = "spinekit-crash.log"
 
 
-def _spinekit_json(path: str, name: str) -> bool:
+def spinekit_json(path: str, name: str) -> bool:
     """Whether ``path`` is a JSON file spinekit wrote as ``name``: a run's manifest.json (its
     ``versions`` name spinekit) or a study's summary.json (solver and criterion, and the model
     or models)."""
@@ -281,7 +281,7 @@ def _foreign_entries(path: str, top: bool = True) -> list[str]:
             for r in sorted(os.listdir(full)):
                 run = os.path.join(full, r)
                 if os.path.islink(run) or not os.path.isdir(run) or \
-                        not _spinekit_json(os.path.join(run, "manifest.json"), "manifest.json"):
+                        not spinekit_json(os.path.join(run, "manifest.json"), "manifest.json"):
                     foreign.append(f"runs/{r}")
                 else:
                     foreign += [f"runs/{r}/{x}" for x in _foreign_entries(run, top=False)]
@@ -328,7 +328,7 @@ def _check_replaceable(given: str, path: str, owned: bool = False) -> None:
     if owned and foreign:
         listed = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
         refuse(f"the run folder holds {listed}, which spinekit did not write; move it out of the folder")
-    marked = any(m in entries and _spinekit_json(os.path.join(path, m), m) for m in OUTPUT_MARKS)
+    marked = any(m in entries and spinekit_json(os.path.join(path, m), m) for m in OUTPUT_MARKS)
     if foreign or not (marked or owned or entries == [CRASH_LOG]):
         listed = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
         refuse("it is a folder spinekit did not write" + (f" (it holds {listed})" if foreign else

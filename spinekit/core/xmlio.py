@@ -235,6 +235,22 @@ def schema_attributes(name: str) -> dict[tuple[str, str], frozenset[str]]:
     return {k: frozenset(v) for k, v in found.items()}
 
 
+@lru_cache(maxsize=None)
+def schema_children(name: str) -> dict[str, tuple[str, ...]]:
+    """Element name → the child elements the shipped XSD ``name`` declares inside it, in the
+    schema's order (elements declared in named types are under no element: not listed), for
+    S101's hint (libxml2's own list stops after ten names)."""
+    xs = "{http://www.w3.org/2001/XMLSchema}"
+    doc = etree.fromstring(resources.files("spinekit.schema").joinpath(name).read_bytes(),
+                           etree.XMLParser(resolve_entities=False, no_network=True))
+    found: dict[str, list[str]] = {}
+    for el in doc.iter(f"{xs}element"):
+        parent = next((a.get("name") for a in el.iterancestors(f"{xs}element") if a.get("name")), "")
+        if el.get("name") and parent and el.get("name") not in found.setdefault(parent, []):
+            found[parent].append(el.get("name"))
+    return {k: tuple(v) for k, v in found.items()}
+
+
 def allowed_attributes(schema: str, parent: str, name: str) -> list[str]:
     """The attributes `schema_attributes` allows on element ``name`` under ``parent``, or on any
     ``name`` when that place is not known; sorted."""
@@ -281,7 +297,12 @@ def schema_check(root, schema_name: str, col: Collector) -> None:
         elif "This element is not expected" in msg:
             exp = re.search(r"Expected is (?:one of )?\( ([^)]*) \)", msg)
             hint = f" (expected {exp.group(1)})" if exp else ""
-            if schema_name == "model.xsd" and elem and elem.group(1) in _MODEL_HEADER:
+            el = _element_at(root, elem.group(1), e.line) if elem else None
+            parent = el.getparent().tag if el is not None and el.getparent() is not None else ""
+            takes = schema_children(schema_name).get(parent, ())
+            if takes and elem and elem.group(1) not in takes:  # unknown here, not misplaced
+                hint = did_you_mean(elem.group(1), list(takes)) or f" (<{parent}> takes {', '.join(takes)})"
+            elif schema_name == "model.xsd" and elem and elem.group(1) in _MODEL_HEADER:
                 hint = (f": <model> opens with {', '.join(_MODEL_HEADER)}, each at most once and in this "
                         "order, before the other elements")
             col.add(e.line, "S101", f"{where} is not expected here{hint}")

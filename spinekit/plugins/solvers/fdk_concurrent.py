@@ -37,19 +37,43 @@ from spinekit.core.errors import SpinekitError
 from spinekit.core.fdk import limit_step, sensitivity, singular_measures, f602
 from spinekit.core.protocols import FrameSolution
 from spinekit.plugins.solvers.fdk import Evaluation, FDKSolver
+from spinekit.plugins.solvers.rigid import RigidSolver
 
 KIND = "fdk-linearised"
 
 
 class ConcurrentFDKSolver(FDKSolver):
     """FDK increments as free variables of one convex program, re-linearised until they settle.
-    The options are those of `fdk`; ``restart`` and ``partition`` have no effect here (only
-    `fdk` restarts a frame and searches along its worst measures)."""
+    The options are those of `fdk` but ``inner_iterations``, ``restart`` and ``partition``, which
+    only `fdk` has (its Newton steps between recruitments, its restarts and partitioned search);
+    given here they are P703."""
 
     name: ClassVar[str] = "fdk-concurrent"
     description: ClassVar[str] = ("concurrent FDK: FDK increments beside the muscle activations in one "
                                   "convex program, elasticity linearised and re-linearised (COMAK-like)")
     settings_keys: ClassVar[frozenset[str]] = FDKSolver.settings_keys - {"fdk_inner_iterations"}
+    #: what `fdk`'s code paths shared with this solver read of the options it does not have
+    inner_iterations: ClassVar[int] = 10
+    restart: ClassVar[bool] = False
+    partition: ClassVar[bool] = False
+
+    def __init__(self, tolerance: float | None = None, max_iterations: int = 40, max_step: float = 0.005,
+                 max_step_rotation: float = 0.1, line_search: bool = True, on_nonconvergence: str = "error",
+                 jacobian: str = "broyden", extrapolate: bool = True, contacts: bool = False,
+                 eliminate_reactions: bool = True, reserves: bool = False, stiffness_scale: float = 1.0,
+                 cvxpy_solver: str = "", time_limit: float = 0.0):
+        RigidSolver.__init__(self, eliminate_reactions=eliminate_reactions, reserves=reserves,
+                             stiffness_scale=stiffness_scale, cvxpy_solver=cvxpy_solver)
+        self.tolerance = tolerance
+        self.max_iterations = max_iterations
+        self.max_step = max_step
+        self.max_step_rotation = max_step_rotation
+        self.line_search = line_search
+        self.on_nonconvergence = on_nonconvergence
+        self.jacobian = jacobian
+        self.extrapolate = extrapolate
+        self.contacts = contacts
+        self.time_limit = time_limit
 
     def _kinds(self, meas) -> dict:
         return {nm: KIND for nm in meas.names}
