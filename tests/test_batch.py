@@ -298,10 +298,10 @@ def test_serial_batch_writes_runs_and_summary(six):
 def test_one_compiled_problem_per_model_and_worker(six):
     plan, d, res = six
     solver = batch._SOLVERS["rigid"]
-    recruiters = solver.__dict__["_recruiters"]
+    recruiters = solver.recruiters()
     assert batch.worker_caches()["models"] == 1
-    assert sum(r.compilations for r in recruiters.values()) == len(recruiters) == 2  # polynomial, minmax
-    assert sum(r.hits for r in recruiters.values()) >= 4
+    assert sum(r.compilations for r in recruiters) == len(recruiters) == 2  # polynomial, minmax
+    assert sum(r.hits for r in recruiters) >= 4
 
 
 def test_a_pool_worker_compiles_once_and_reuses(six):
@@ -1440,3 +1440,25 @@ def test_a_grid_setting_the_solver_does_not_read_fails_at_plan_time(tmp_path, mo
         batch.plan(study, solver="rigid")
     assert [(d.file, d.line, d.code) for d in e.value.diagnostics] == [("--grid", 1, "Y404")]
     assert "solver rigid does not read the setting stiffness_scale" in str(e.value)
+
+
+def test_distributeds_own_traceback_after_ctrl_c_is_filtered_and_no_other():
+    """distributed 2026.11 logs a NameError traceback (tornado.application) when Ctrl-C stops
+    one of its blocking calls before it began (seen once in test_ctrl_c_with_a_dask_cluster…);
+    the dask executor drops that record only."""
+    import logging
+
+    from spinekit.plugins.executors.dask import _interrupted_sync, _quiet_interrupted_sync
+
+    def record(exc):
+        return logging.LogRecord("tornado.application", logging.ERROR, __file__, 1, "Exception in callback",
+                                 None, (type(exc), exc, None))
+
+    bug = NameError("cannot access free variable 'future' where it is not associated with a value in "
+                    "enclosing scope")
+    assert not _interrupted_sync(record(bug))
+    assert _interrupted_sync(record(NameError("name 'x' is not defined")))
+    assert _interrupted_sync(record(ValueError("free variable 'future'")))
+    _quiet_interrupted_sync()
+    _quiet_interrupted_sync()
+    assert logging.getLogger("tornado.application").filters.count(_interrupted_sync) == 1

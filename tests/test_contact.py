@@ -160,7 +160,7 @@ def test_contact_spring_inactive_contact_keeps_structure(tmp_path):
     assert last.extra["contact_gaps"]["stop"] > 0.001
     assert last.extra["contacts"]["stop"] == 0.0
     assert last.recruitment.muscle_forces()["lift"] > 100
-    (rec,) = solver._recruiters.values()
+    (rec,) = solver.recruiters()
     assert rec.compilations == 1
 
 

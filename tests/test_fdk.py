@@ -236,7 +236,7 @@ def test_fdk_recruiter_compiled_once_across_iterations_and_frames(tmp_path):
         solver = registry.solver(spec)
         res = run_study(model, task, solver=solver)
         assert res.converged and sum(f.iterations for f in res.frames) > 3
-        (rec,) = solver._recruiters.values()
+        (rec,) = solver.recruiters()
         assert rec.compilations == 1 and rec.hits >= 3
         run_study(model, task, solver=solver)  # a second run re-uses it too
         assert rec.compilations == 1
@@ -745,7 +745,7 @@ def test_fdk_re_evaluates_when_minmax_switches_to_its_slack():
     solver = FDKSolver(restart=False, partition=False)
     res = run_study(model, task, solver=solver, criterion="minmax",
                     settings={"stiffness_scale": 0.5, "on_nonconvergence": "warn"})
-    rec = next(iter(solver.__dict__["_recruiters"].values()))
+    rec = solver.recruiters()[0]
     assert rec.switches >= 1 and rec.cache_info()["loose_solves"] > 0
     assert res.frames[0].converged
 

@@ -464,3 +464,21 @@ def test_log_map_at_and_near_half_a_turn():
     for theta in (np.pi - 1e-8, np.pi):
         R = exp_so3(theta * axis)
         np.testing.assert_allclose(exp_so3(log_so3(R)), R, atol=1e-6)  # θ near π is ill-conditioned in R
+
+
+def test_a_chain_of_free_joints_is_analysed_once(monkeypatch):
+    """K301 for free measures: rank = E < N, which no other posture can raise, so the rank
+    analysis (an SVD of Φ_q, minutes for a 1000-link chain) is not repeated at a re-assembled
+    posture; a four-bar at a dead point (rank < E) still is
+    (`test_singular_tree_posture_is_assembled_before_the_rank_analysis`)."""
+    bodies = tuple(Body(f"b{i}", 1.0, com=(0, 0.05, 0), inertia=(0.01, 0.01, 0.01, 0, 0, 0),
+                        frames=(Frame("tip", (0, 0.1, 0)),)) for i in range(5))
+    joints = tuple(joint(f"j{i}", "revolute", "ground" if i == 0 else f"b{i - 1}", f"b{i}",
+                         "" if i == 0 else "tip") for i in range(5))
+    model = Model("chain", bodies, joints)
+    calls = []
+    real = K.KinematicSystem.analyse
+    monkeypatch.setattr(K.KinematicSystem, "analyse", lambda self, p: calls.append(1) or real(self, p))
+    with pytest.raises(SpinekitError) as e:
+        K.solve_positions(model)
+    assert {d.code for d in e.value.diagnostics} == {"K301"} and len(calls) == 1

@@ -935,7 +935,7 @@ def worker_caches(_item: Any = None) -> dict[str, int]:
     run it through an executor to ask a worker."""
     compiled = 0
     for s in _SOLVERS.values():
-        for rec in (getattr(s, "__dict__", {}).get("_recruiters") or {}).values():
+        for rec in (s.recruiters() if hasattr(s, "recruiters") else ()):
             compiled += int(getattr(rec, "compilations", 0))
     return {"models": len(_MODELS), "solvers": len(_SOLVERS), "criteria": len(_CRITERIA), "runs": _STARTED,
             "compilations": compiled, "pid": os.getpid()}

@@ -542,7 +542,7 @@ def solve_positions(model: Model, t: float = 0.0, variables=None, *, fdk_values=
     res = kin.residual(meas, target)
     if kin._analysis is None:
         rep = kin.analyse(poses)
-        if rep.rank < kin.N and kin.E:
+        if rep.rank < min(kin.N, kin.E):  # (rank = E < N: too few equations anywhere, not a singular start)
             # the start may be a singular configuration (e.g. a loop left collinear by the
             # tree posture): assemble by minimum-norm Gauss–Newton and look again
             p2 = _newton(kin, poses, meas, JA, JB, res, target, None, "lstsq", tol, max_iter)[0]

@@ -71,6 +71,22 @@ def _memory_limit_ok(value) -> bool:
         return False
 
 
+
+def _interrupted_sync(record) -> bool:
+    """False for the traceback distributed (2026.11) logs when Ctrl-C interrupts one of its
+    blocking calls before it started: its ``sync`` cancel callback reads an unset variable
+    (NameError "cannot access free variable 'future'"); nothing a user can act on."""
+    exc = record.exc_info[1] if record.exc_info else None
+    return not (isinstance(exc, NameError) and "free variable 'future'" in str(exc))
+
+
+def _quiet_interrupted_sync() -> None:
+    import logging
+
+    log = logging.getLogger("tornado.application")
+    if _interrupted_sync not in log.filters:
+        log.addFilter(_interrupted_sync)
+
 class DaskExecutor(Executor):
     """dask.distributed: a LocalCluster of single-threaded worker processes, or a scheduler address."""
 
@@ -103,6 +119,7 @@ class DaskExecutor(Executor):
         if c is not None:
             return c
         Client, LocalCluster, _ = _import_distributed()
+        _quiet_interrupted_sync()
         self.validate()
         if self.scheduler:
             try:
@@ -126,10 +143,13 @@ class DaskExecutor(Executor):
                                   "distributed.worker.daemon": False}):
                 # the scheduler always serves a small HTTP endpoint (/health); on a random port so
                 # that a busy 8787 gives no warning, and without the dashboard unless asked for
-                # (dashboard_address=None alone does not turn it off)
+                # (dashboard_address=None alone does not turn it off). Its logs are silenced below
+                # CRITICAL: what fails reaches the batch through the futures (a run's error, a
+                # killed worker) and is reported there; a worker's "failed to communicate with
+                # scheduler" traceback while Ctrl-C stops the cluster is not
                 cluster = LocalCluster(n_workers=self.worker_count(), threads_per_worker=1, processes=True,
                                        dashboard_address=":0", scheduler_kwargs={"dashboard": bool(self.dashboard)},
-                                       memory_limit=self.memory_limit, silence_logs=logging.ERROR)
+                                       memory_limit=self.memory_limit, silence_logs=logging.CRITICAL)
         finally:
             for k, v in saved.items():
                 if v is None:

@@ -78,6 +78,11 @@ class RigidSolver(Solver):
                                    eliminate_reactions=self.eliminate_reactions, **self.recruiter_options())
         return cache[key]
 
+    def recruiters(self) -> tuple:
+        """The `Recruiter`s this instance has built so far (one per criterion and cvxpy solver),
+        e.g. to count their compiled problems (``compilations``)."""
+        return tuple(self.__dict__.get("_recruiters", {}).values())
+
     def recruiter_options(self) -> dict:
         """Further `Recruiter` options of this solver (none: the Recruiter's defaults)."""
         return {}
@@ -87,7 +92,7 @@ class RigidSolver(Solver):
         study calls this at the start of every run, so a run's numbers never depend on the runs
         this (cached) solver instance solved before; ``keep_fallbacks``: see
         `Recruiter.reset_warm_starts` (a frame solved afresh inside a run)."""
-        for rec in self.__dict__.get("_recruiters", {}).values():
+        for rec in self.recruiters():
             rec.reset_warm_starts(keep_fallbacks=keep_fallbacks)
 
     def kinematics(self, model, frame, fdk_values=None):
