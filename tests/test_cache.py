@@ -51,6 +51,7 @@ def test_pickles_and_copies_leave_the_cache_behind():
     run_study(model, STANDING, solver="rigid", warn=False)
     assert model.__dict__[ATTRIBUTE]
     for other in (pickle.loads(pickle.dumps(model)), copy.deepcopy(model), copy.copy(model)):
-        assert ATTRIBUTE not in other.__dict__ and other == model
+        # only the record that the model was read from its file goes along (not "edited")
+        assert other.__dict__.get(ATTRIBUTE) == {"checked": "file"} and other == model
         run_study(other, STANDING, solver="rigid", warn=False)  # builds its own
         assert other.__dict__[ATTRIBUTE] is not model.__dict__[ATTRIBUTE]

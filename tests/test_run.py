@@ -590,3 +590,57 @@ def test_a_jump_of_the_fdk_solution_between_frames_is_warned():
                                 "CV_10_l.rz by 0.34 rad (19.5°), 34× its median step, T10T11.tx by 2.7 mm, 27× its median step;")
     assert "CV_9_l" not in d.message and JUMP_RATIO == 10.0
     assert branch_jumps(frames({"CV_10_l.rz": [0.0, 0.01, 0.5]})) == []  # too short to know a jump
+
+
+def test_a_model_edited_in_python_is_checked_and_said_to_be_edited():
+    """run_study ran a model edited with dataclasses.replace without the checks a file gets: a
+    negative mass ran (L4L5 1189 N), a zero strength was a bare ValueError, a path on a missing
+    body a KeyError. They are now the file's codes at the lines the elements came from, and
+    the manifest says the model was edited (its source file is not what ran)."""
+    import dataclasses as dc
+    import pickle
+
+    from spinekit.core.errors import SpinekitError
+    from spinekit.core.study import run_study
+
+    standing = os.path.join(ROOT, "models", "tasks", "standing.xml")
+    m = spinekit.load_model(SMALL)
+    bodies = list(m.bodies)
+    bodies[1] = dc.replace(bodies[1], mass=-1.0)
+    muscles = list(m.muscles)
+    muscles[0] = dc.replace(muscles[0], strength=0.0)
+    path = (dc.replace(m.muscles[1].path[0], body="L9"),) + tuple(m.muscles[1].path[1:])
+    muscles[1] = dc.replace(muscles[1], path=path)
+    with pytest.raises(SpinekitError) as e:
+        run_study(dc.replace(m, bodies=tuple(bodies), muscles=tuple(muscles)), standing)
+    got = {(d.code, d.line) for d in e.value.diagnostics}
+    assert {("M205", bodies[1].line), ("M215", muscles[0].line), ("M202", muscles[1].line)} <= got, got
+    assert all(d.file == SMALL for d in e.value.diagnostics)
+    assert run_study(m, standing).manifest()["model"]["edited"] is False
+    assert run_study(pickle.loads(pickle.dumps(m)), standing).manifest()["model"]["edited"] is False
+    edited = run_study(dc.replace(m, name="lumbar_small_2"), standing).manifest()["model"]
+    assert edited["edited"] is True and edited["source"] == SMALL
+
+
+def test_the_manifest_of_a_task_built_in_python_records_its_loads_and_postures():
+    """A TaskLoad was missing from the manifest (the run looked like plain standing), and
+    StudyResult.manifest() had no postures (only the written file had)."""
+    import math
+
+    from spinekit.core.study import run_study
+    from spinekit.core.task import Keyframe, Task, TaskLoad
+
+    task = Task("push", frames=2, duration=1.0, postures=(Keyframe(0.0, (("flexion", math.radians(10)),)),),
+                loads=(TaskLoad("push", "L4", force=(-100.0, 0.0, 0.0)),))
+    res = run_study(spinekit.load_model(SMALL), task)
+    man = res.manifest()["task"]
+    assert man["loads"] == [{"name": "push", "body": "L4", "at_m": [0.0, 0.0, 0.0], "force_n": [-100.0, 0.0, 0.0],
+                             "moment_nm": [0.0, 0.0, 0.0]}]
+    assert man["frames"] == 2 and man["duration_s"] == 1.0
+    assert man["postures"] == [{"time_s": 0.0, "angles_deg": {"flexion": 10.0}}]
+    np.testing.assert_allclose(res.series("L4L5", "compression_n"), res.series("L4L5"))
+    np.testing.assert_allclose(res.series("L4L5", "moment_fe_nm"), res.series("L4L5", "moment_fe"))
+    with pytest.raises(ValueError, match="unknown quantity 'idp'.*did you mean 'idp_mpa'"):
+        res.series("L4L5", "idp")
+    assert repr(res).startswith("StudyResult(task 'push' on model 'lumbar_small', 2 frame(s)") and len(repr(res)) < 300
+    assert repr(res.frames[0]).startswith("FrameResult(frame 0, t = 0 s,") and len(repr(res.frames[0])) < 200

@@ -49,6 +49,36 @@ def check_model(model: Model, col: Collector) -> Model:
     return model
 
 
+def checked_model(model: Model) -> Model:
+    """``model`` once `check_model` finds no error in it, else SpinekitError with every problem
+    (at the lines of ``model.source``, where its elements were read from). Once per model
+    object: a model read by `load_model` was checked then; one made or edited in Python
+    (``dataclasses.replace``) is checked on first use, as `run_study` does."""
+    from spinekit.core.cache import per_model
+
+    def check() -> str:
+        col = Collector(model.source or f"<model {model.name!r}>")
+        check_model(model, col)
+        col.raise_if_errors()
+        return "python"
+
+    per_model(model, CHECKED, check)
+    return model
+
+
+#: the per-model cache key that records how a model was checked: "file" (`load_model`) or
+#: "python" (`checked_model`, a model made or edited in Python)
+CHECKED = "checked"
+
+
+def model_origin(model: Model) -> str:
+    """``"file"`` for a model `load_model` read, ``"python"`` for one made or edited in Python
+    (after `checked_model`), ``""`` if neither has seen it."""
+    from spinekit.core.cache import ATTRIBUTE
+
+    return (model.__dict__.get(ATTRIBUTE) or {}).get(CHECKED, "")
+
+
 class _Scope:
     """What the checks share: the model, the collector, the bodies and joints by name (first
     definition wins) and the names of elastic elements seen so far."""
@@ -616,5 +646,5 @@ def locked_fdk_measures(model: Model, info: dict) -> list:
     return col.warnings
 
 
-__all__ = ["check_model", "locked_fdk_measures", "mobility_diagnostics", "pose_warnings", "size_warnings",
+__all__ = ["check_model", "checked_model", "model_origin", "locked_fdk_measures", "mobility_diagnostics", "pose_warnings", "size_warnings",
            "MEASURES"]

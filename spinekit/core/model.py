@@ -395,9 +395,12 @@ class Model:
 
     def __getstate__(self) -> dict:
         """A pickle or a copy without the per-model cache (`spinekit.core.cache`): compiled
-        structures stay with the process that built them."""
+        structures stay with the process that built them; only the record of how the model
+        was checked (`checks.model_origin`: read from its file, or made in Python) goes along."""
         state = dict(self.__dict__)
-        state.pop(CACHE_ATTRIBUTE, None)
+        cache = state.pop(CACHE_ATTRIBUTE, None) or {}
+        if "checked" in cache:  # checks.CHECKED
+            state[CACHE_ATTRIBUTE] = {"checked": cache["checked"]}
         return state
 
     def frame(self, body: str, frame: str = ""):

@@ -51,8 +51,9 @@ class FrameInput:
 @dataclass
 class FrameResult:
     """Outputs of one frame: joint loads (disc joints), all joints' generalized forces
-    ("joint" → (6,) N/N·m on tx..ry), muscle forces (N) and activities, FDK and other measures
-    (m, rad), solver diagnostics."""
+    ("joint" → (6,) N/N·m on tx..ry), muscle forces (N) and activities, measures ("joint" →
+    (6,) in the order tx, ty, tz (m), rz, rx, ry (rad): `spinekit.core.model.MEASURES`), solver
+    diagnostics."""
 
     index: int
     time: float
@@ -65,6 +66,10 @@ class FrameResult:
     residual: float
     diagnostics: list[Diagnostic]
     solution: object = None
+
+    def __repr__(self) -> str:
+        return (f"FrameResult(frame {self.index}, t = {self.time:g} s, {len(self.joint_loads)} joint loads, "
+                f"{len(self.muscles)} muscles, {'converged' if self.converged else 'not converged'})")
 
     def load(self, joint: str) -> JointLoad:
         """The disc-frame load of ``joint`` ("L4L5": compression, shears N, moments N·m, IDP MPa)."""
@@ -85,6 +90,12 @@ class FrameResult:
         return {name: act for name, _, act in self.muscles}
 
 
+#: joint_loads.csv column → `JointLoad` field, for `StudyResult.series`
+SERIES_COLUMNS = {"compression_n": "compression", "shear_ap_n": "shear_ap", "shear_lat_n": "shear_lat",
+                  "moment_lb_nm": "moment_lb", "moment_axial_nm": "moment_axial", "moment_fe_nm": "moment_fe",
+                  "idp_mpa": "idp_mpa"}
+
+
 @dataclass
 class StudyResult:
     """A whole study: the (scaled) model, the task, per-frame results, the manifest fields."""
@@ -103,6 +114,13 @@ class StudyResult:
     #: where the criterion and the solver came from (`Registry.provenance`: a plugin defined in a
     #: script, not registered, is named by its class); filled by `run_study`
     provenance: dict = field(default_factory=dict, compare=False, repr=False)
+    #: the model was made or edited in Python, not read from ``model.source`` as it is
+    model_edited: bool = False
+
+    def __repr__(self) -> str:
+        return (f"StudyResult(task {self.task.name!r} on model {self.model.name!r}, {len(self.frames)} "
+                f"frame(s), solver {self.solver!r}, criterion {self.criterion!r}, "
+                f"{'converged' if self.converged else 'not converged'}, {len(self.warnings)} warning(s))")
 
     @property
     def converged(self) -> bool:
@@ -111,8 +129,13 @@ class StudyResult:
     def series(self, joint: str, quantity: str = "compression") -> np.ndarray:
         """One joint-load quantity of ``joint`` over the frames (n_frames,): ``compression``,
         ``shear_ap``, ``shear_lat`` (N), ``moment_lb``, ``moment_axial``, ``moment_fe`` (N·m) or
-        ``idp_mpa`` (MPa; NaN without a disc area); the times are ``times``."""
-        values = [getattr(f.load(joint), quantity) for f in self.frames]
+        ``idp_mpa`` (MPa; NaN without a disc area), also by their joint_loads.csv names
+        (``compression_n``, ``moment_fe_nm`` …); the times are ``times``."""
+        name = SERIES_COLUMNS.get(quantity, quantity)
+        if name not in SERIES_COLUMNS.values():
+            raise ValueError(f"series: unknown quantity {quantity!r} (one of {', '.join(SERIES_COLUMNS.values())}, "
+                             f"or {', '.join(SERIES_COLUMNS)}){did_you_mean(quantity, list(SERIES_COLUMNS))}")
+        values = [getattr(f.load(joint), name) for f in self.frames]
         return np.array([np.nan if v is None else v for v in values], dtype=float)
 
     @property
@@ -157,14 +180,21 @@ class StudyResult:
             "criterion_options": _jsonable(self.criterion_options),
             "solver_options": _jsonable(self.solver_options),
             "frames": len(self.frames),
-            "model": {"name": self.model.name, "source": self.model.source, "hash": self.model_hash},
+            "model": {"name": self.model.name, "source": self.model.source, "hash": self.model_hash,
+                      "edited": self.model_edited},
             "task": {"name": self.task.name, "source": self.task.source, "hash": _file_hash(self.task.source),
                      "subject_mass_kg": self.task.subject_mass, "subject_height_m": self.task.subject_height,
                      "scaled": scaled,
                      "hand_loads": [{"time_s": h.time, "mass_kg": h.mass, "position_m": list(h.position)}
                                     for h in self.task.hand_loads],
                      "supports": [{"time_s": sp.time, "bodies": list(sp.bodies), "fraction": sp.fraction}
-                                  for sp in self.task.supports]},
+                                  for sp in self.task.supports],
+                     "loads": [{"name": ld.name, "body": ld.body, "at_m": list(ld.at), "force_n": list(ld.force),
+                                "moment_nm": list(ld.moment)} for ld in self.task.loads],
+                     "frames": self.task.frames, "duration_s": self.task.duration,
+                     "postures": [{"time_s": k.time,
+                                   "angles_deg": {n: round(math.degrees(v), 9) + 0.0 for n, v in k.values}}
+                                  for k in self.task.postures]},
             "settings": self.settings,
             "diagnostics": diags,
             "iterations": [f.iterations for f in self.frames],
@@ -719,6 +749,10 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
     if not isinstance(model, Model) or not isinstance(task, Task):
         raise TypeError(f"run_study(model, task): a Model and a Task (or their file paths), got "
                         f"{type(model).__name__} and {type(task).__name__}")
+    from spinekit.core.checks import checked_model, model_origin
+
+    checked_model(model)  # made or edited in Python: the checks a model file gets when it is read
+    origin = model_origin(model)
     if not task.source:  # built in Python: the checks a task file gets when it is read
         from spinekit.core.task import check_task_object
 
@@ -776,7 +810,8 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
         frames[k].diagnostics.append(d)
     result = StudyResult(model, task, frames, crit.spec(), solv.spec(), settings, time.perf_counter() - t0,
                          unscaled_hash, _params(crit), _params(solv),
-                         {"criterion": _provenance("criteria", crit), "solver": _provenance("solvers", solv)})
+                         {"criterion": _provenance("criteria", crit), "solver": _provenance("solvers", solv)},
+                         model_edited=origin != "file")
     if warn and result.warnings:
         _warn(result)
     return result
@@ -860,13 +895,8 @@ def run_files(result: StudyResult, parameters: Mapping | None = None, batch: str
     """The files of a run, name → text: joint_loads.csv, muscles.csv, joint_forces.csv,
     measures.csv and manifest.json. ``parameters`` (a batch run's grid values in file units:
     deg, kg, m) are recorded in the manifest as ``"parameters"``, ``batch`` (the id of the
-    batch that ran it) as ``"batch"``; the manifest's task also lists the postures actually
-    run (``postures``: ``time_s`` and ``angles_deg`` per keyframe)."""
+    batch that ran it) as ``"batch"``."""
     man = result.manifest()
-    if isinstance(man.get("task"), dict):
-        man["task"].setdefault("postures", [{"time_s": k.time,
-                                             "angles_deg": {n: round(math.degrees(v), 9) + 0.0 for n, v in k.values}}
-                                            for k in result.task.postures])
     if parameters:
         man["parameters"] = dict(parameters)
     if batch:
