@@ -3,8 +3,10 @@
 Public API (heavy dependencies are imported lazily)::
 
     import spinekit
-    model = spinekit.load_model("models/xml/examples/fourbar.xml")
-    task = spinekit.load_task("models/tasks/standing.xml")
+    model = spinekit.load_model("models/xml/thoracolumbar_noribcage.xml")
+    task = spinekit.load_task("models/tasks/standing.xml")   # or spinekit.Task(...) in Python
+    result = spinekit.run_study(model, task, solver="fdk")
+    result.series("L4L5", "compression_n")                 # N, one value per frame
 
 Units are SI throughout (m, kg, s, N, N·m, rad); axes follow ISB (x anterior, y superior,
 z right; gravity along −y).
@@ -12,7 +14,13 @@ z right; gravity along −y).
 
 __version__ = "0.1.0"
 
-__all__ = ["load_model", "load_task", "write_model", "SpinekitError", "SpinekitWarning", "__version__"]
+#: names the top level forwards (imported on first use): where each lives
+_LAZY = {"SpinekitError": "spinekit.core.errors", "SpinekitWarning": "spinekit.core.errors",
+         "run_study": "spinekit.core.study", "write_outputs": "spinekit.core.study",
+         "Task": "spinekit.core.task", "Keyframe": "spinekit.core.task", "HandLoad": "spinekit.core.task",
+         "Support": "spinekit.core.task", "TaskLoad": "spinekit.core.task"}
+
+__all__ = ["load_model", "load_task", "write_model", *_LAZY, "__version__"]
 
 
 def load_model(path):
@@ -40,8 +48,9 @@ def load_task(path):
 
 
 def __getattr__(name):
-    if name in ("SpinekitError", "SpinekitWarning"):
-        from spinekit.core import errors
+    if name in _LAZY:
+        import importlib
 
-        return getattr(errors, name)
-    raise AttributeError(name)
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'spinekit' has no attribute {name!r}; the top level has "
+                         f"{', '.join(sorted(__all__))} (the rest is in spinekit.core.*)")

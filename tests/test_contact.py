@@ -197,3 +197,66 @@ def test_contact_spring_rigid_plus_contact_on_fdk_model(tmp_path):
     sol = registry.solver("contact").solve_frame(model, _frame(), registry.criterion("polynomial"))
     assert sol.extra["contacts"]["facet"] == pytest.approx(312.5, rel=1e-6)
     assert sol.recruitment.reaction_forces()["J.ty"] == pytest.approx(500 - 312.5, rel=1e-6)
+
+
+# the lever of LEVER with the contact's plane on a tilted ground frame, or on the moving lever
+TILTED = LEVER.replace('<frame name="floor" origin="0.2 -0.0005 0"/>',
+                       '<frame name="tilted" origin="{ox} {oy} 0" orientation="20 0 0"/>'
+                       '<point name="g" pos="0.2 -0.0005 0"/>') \
+              .replace('<point name="c" pos="0.2 0 0"/>',
+                       '<point name="c" pos="0.2 0 0"/><point name="c2" pos="0.2 0.05 0"/>'
+                       '<frame name="under" origin="0.2 0 0" orientation="0 180 0"/>') \
+              .replace('from="0" to="5"', 'from="0" to="10"')
+
+
+def test_a_contact_on_a_tilted_plane_and_on_a_moving_plane_in_closed_form(tmp_path):
+    """Every contact test had a ground plane of zero orientation; five mutations (normal taken
+    as a row of R, normal or origin not turned with the plane's body, the plane body's column
+    signs, the moment arm at the plane's origin) survived. Facet contacts have the plane on a
+    moving vertebra. Two closed forms, 100 N down at x = 0.5 m on the lever (moment 50 N·m at
+    rz = 0):
+
+    - plane on ground turned 20° about z, the lever's point at (0.2, 0.05): the normal is
+      n = (−sin 20°, cos 20°), so λ = 50 / (0.2 cos 20° + 0.05 sin 20°) N;
+    - plane on the lever at (0.2, 0, 0) turned 180° about x (normal −y on the lever), a ground
+      point at (0.2, −0.0005), lever at θ = 10°: the normal is n = (sin θ, −cos θ), the gap
+      0.2 sin θ + 0.0005 cos θ, and the force −λn on the lever at the ground point balances
+      50 cos θ N·m with λ = 50 cos θ / (0.2 cos θ − 0.0005 sin θ) N."""
+    import math
+
+    from spinekit.core.kinematics import solve_frame
+
+    a = math.radians(20.0)
+    p = np.array([0.2, 0.05])
+    o = p - 0.0005 * np.array([-math.sin(a), math.cos(a)])  # the plane 0.5 mm under the point
+    text = TILTED.format(pt="c2", plane="tilted", Fy=-100, ox=o[0], oy=o[1])
+    model = _model(tmp_path, text)
+    sol = registry.solver("contact").solve_frame(model, _frame(0.0), registry.criterion("polynomial"))
+    assert sol.extra["contacts"]["stop"] == pytest.approx(50.0 / (0.2 * math.cos(a) + 0.05 * math.sin(a)), rel=1e-6)
+    assert contact_columns(model, solve_frame(model, 0.0)).gaps[0] == pytest.approx(0.0005, rel=1e-9)
+
+    moving = text.replace('point="lever.c2" plane="ground.tilted" distance="0.001"',
+                          'point="ground.g" plane="lever.under" distance="0.05"')
+    model = _model(tmp_path, moving, "moving.xml")
+    th = math.radians(10.0)
+    cc = contact_columns(model, solve_frame(model, 1.0))
+    assert cc.active[0] and cc.gaps[0] == pytest.approx(0.2 * math.sin(th) + 0.0005 * math.cos(th), rel=1e-9)
+    sol = registry.solver("contact").solve_frame(model, _frame(1.0), registry.criterion("polynomial"))
+    want = 50.0 * math.cos(th) / (0.2 * math.cos(th) - 0.0005 * math.sin(th))
+    assert sol.extra["contacts"]["stop"] == pytest.approx(want, rel=1e-6)
+    assert np.all(np.abs(sol.recruitment.forces) < 1e-6)
+
+
+def test_contact_generalized_forces_of_a_held_force_vanish_where_the_contact_opens(tmp_path):
+    """ContactSet.generalized_forces (used for the FDK inner steps at fixed forces): 250 N on
+    the closed stop of LEVER is 250 N up at the lever and 50 N·m about the hinge; at 1.5° the
+    stop is open (gap 5.7 mm > 1 mm) and the same held force gives nothing (the docstring said
+    'inactive or not')."""
+    from spinekit.core.contacts import contact_set
+    from spinekit.core.kinematics import solve_frame
+
+    model = _model(tmp_path, LEVER.format(pt="c", plane="floor", Fy=-100))
+    cs = contact_set(model)
+    np.testing.assert_allclose(cs.generalized_forces(solve_frame(model, 0.0).poses, [250.0]),
+                               [0.0, 250.0, 0.0, 0.0, 0.0, 50.0], atol=1e-9)
+    assert not np.any(cs.generalized_forces(solve_frame(model, 0.3).poses, [250.0]))

@@ -713,6 +713,7 @@ def test_fdk_partitioned_search_brackets_the_sign_change_and_releases():
     # s = 0.3, where the reduced solution meets every tolerance: taken as it is, no release
     assert run.converged and run.partition == {"held": ["a.rz"], "s": pytest.approx(0.3)}
     assert run.recruitments == 10 + 3 + 1 and np.allclose(run.ev.m, [-0.3, 0.0])
+    assert np.all(np.abs(run.ev.r) <= cfg.tolerance)
     # a reduced residual that jumps over its root (±0.05, 5 × tol): the bracket is narrowed
     # 6 times and the frame released from its end with the smaller residual
     run = _FakeJump()._partitioned(None, None, None, meas, cfg, None, stalled(10))
@@ -723,6 +724,7 @@ def test_fdk_partitioned_search_brackets_the_sign_change_and_releases():
     run = _FakeTouch()._partitioned(None, None, None, meas, cfg, None, stalled(10))
     assert run.converged and run.partition == {"held": ["a.rz"], "s": 0.5} and run.recruitments == 10 + 3
     assert np.allclose(run.ev.m, [-0.5, 0.0])
+    assert np.all(np.abs(run.ev.r) <= cfg.tolerance)  # converged means within every tolerance
     # out of budget after the first reduced solve: the stalled run comes back, marked searched
     run = solver._partitioned(None, None, None, meas, cfg, None, stalled(0))
     assert not run.converged and run.partition == {"held": ["a.rz"], "s": None} and run.recruitments == 1
@@ -786,3 +788,54 @@ def test_fdk_concurrent_refuses_the_options_only_fdk_has():
         assert e.value.diagnostics[0].code == "P703" and f"has no option '{key}'" in str(e.value)
     solver = registry.solver("fdk-concurrent:max_iterations=12")
     assert solver.max_iterations == 12 and solver.get_params()["max_iterations"] == 12
+
+
+def test_a_converged_fdk_frame_is_within_every_tolerance_and_rotations_are_told_apart(tmp_path):
+    """'Converged' must mean |r_i| ≤ tol_i on every FDK measure (a mutation accepting 2 × tol
+    survived). Without tolerances in the file, translations get 1 N and rotations 0.01 N·m,
+    and an FDK rz counts as a rotation (step limit 0.1 rad)."""
+    res = run_study(spinekit.load_model(LUMBAR), os.path.join(ROOT, "models", "tasks", "flexion20.xml"),
+                    solver="fdk", warn=False)
+    for f in res.frames:
+        r, tol = f.solution.extra["fdk_residuals"], f.solution.extra["fdk_tolerances"]
+        assert f.converged and all(abs(r[k]) <= tol[k] for k in r), (r, tol)
+    # cut off after 5 iterations the frame stands at about 1.4 × tol (0.27 N): not converged
+    cut = run_study(spinekit.load_model(LUMBAR), os.path.join(ROOT, "models", "tasks", "flexion20.xml"),
+                    solver="fdk:max_iterations=5,restart=false,partition=false,tolerance=0.27",
+                    settings={"on_nonconvergence": "warn"}, warn=False).frames[0]
+    r, tol = cut.solution.extra["fdk_residuals"], cut.solution.extra["fdk_tolerances"]
+    score = max(abs(r[k]) / tol[k] for k in r)
+    assert score > 1.0 and not cut.converged and any(d.code == "F601" for d in cut.diagnostics)
+    src = open(LUMBAR).read().replace(' tolerance="0.1"', "")
+    l4l5 = src.index('<joint name="L4L5"')
+    rz = src.index('<measure name="rz"', l4l5)
+    src = src[:rz] + '<measure name="rz" role="fdk"/>' + src[src.index("</measure>", rz) + len("</measure>"):]
+    p = tmp_path / "m.xml"
+    p.write_text(src)
+    meas = fdk_measures(spinekit.load_model(str(p)))
+    assert "L4L5.rz" in meas.names
+    cfg = resolve_settings(meas, {}, {})
+    for name, rot, tol, limit in zip(meas.names, meas.rotation, cfg.tolerance, cfg.step_limits(meas)):
+        assert rot == name.endswith(".rz")
+        assert tol == (0.01 if rot else 1.0)  # N·m, N: docs/fdk.md §2
+        assert limit == (0.1 if rot else 0.005)
+
+
+def test_the_start_is_extrapolated_only_when_no_measure_jumped():
+    """`start_values`: from the two previous frames linearly in time, unless any measure moved
+    by more than its step limit (0.005 m here) between them: then the previous frame's values
+    as they are (a mutation extrapolating unless every measure jumped survived)."""
+    from types import SimpleNamespace
+
+    model = spinekit.load_model(LUMBAR)
+    solver = registry.solver("fdk")
+    meas = fdk_measures(model)
+    m1 = np.linspace(0.001, 0.002, meas.k)
+    for jump, want_step in ((0.0, True), (0.01, False)):
+        m0 = m1 - 0.0002
+        m0[0] -= jump  # one measure 10 mm away in the frame before: a jump
+        prev = SimpleNamespace(displacements=dict(zip(meas.names, m1)), converged=True,
+                               extra={"fdk_previous": (0.1, m0), "fdk_time": 0.2})
+        got = solver.start_values(model, _frame(previous=prev, t=0.3, k=2), meas)
+        want = m1 + (m1 - m0) if want_step else m1  # (0.3 − 0.2) / (0.2 − 0.1) = 1
+        np.testing.assert_allclose(got, want, atol=1e-15)

@@ -644,3 +644,76 @@ def test_the_manifest_of_a_task_built_in_python_records_its_loads_and_postures()
         res.series("L4L5", "idp")
     assert repr(res).startswith("StudyResult(task 'push' on model 'lumbar_small', 2 frame(s)") and len(repr(res)) < 300
     assert repr(res.frames[0]).startswith("FrameResult(frame 0, t = 0 s,") and len(repr(res.frames[0])) < 200
+
+
+def _l4l5(task, **kw):
+    from spinekit.core.study import run_study
+
+    res = run_study(spinekit.load_model(SMALL), task, solver="rigid", warn=False, **kw)
+    return np.array([f.load("L4L5").compression for f in res.frames])
+
+
+def test_a_hand_load_picked_up_and_a_support_from_later_act_from_their_time_on():
+    """A hand load from t = 1 s and a support from t = 1 s were read at t = 0 (mutation audit:
+    L5S1 1070 N instead of 2883 N). Frames before the time equal the unloaded run, frames at and
+    after it the run with the load from the start (same posture, no motion)."""
+    from spinekit.core.task import HandLoad, Support, Task
+
+    pos = (0.35, 0.25, 0.0)
+    base = dict(subject_mass=70.0, subject_height=1.75, frames=3, duration=2.0)
+    plain = _l4l5(Task("plain", **base))
+    assert np.allclose(plain, plain[0])
+    held = _l4l5(Task("held", hand_loads=(HandLoad(0.0, 10.0, pos),), **base))
+    later = _l4l5(Task("later", hand_loads=(HandLoad(1.0, 10.0, pos),), **base))
+    assert held[0] > plain[0] + 50.0  # 10 kg in front of the trunk
+    np.testing.assert_allclose(later, [plain[0], held[0], held[0]], rtol=1e-9)
+    bed = _l4l5(Task("bed", supports=(Support(("all",), 0.8, time=0.0),), **base))
+    bed_later = _l4l5(Task("bed-later", supports=(Support(("all",), 0.8, time=1.0),), **base))
+    assert bed[0] < plain[0] - 100.0
+    np.testing.assert_allclose(bed_later, [plain[0], bed[0], bed[0]], rtol=1e-9)
+
+
+def test_reactions_on_every_measure_reach_joint_forces_and_the_axial_moment(tmp_path):
+    """A six-dof joint whose six measures are driven with reactions on carries a 100 N force
+    along z at x = 0.1 m: the generalized force on ry (N·m; the Cardan angles are zero, so it is
+    the moment about y) is −(0.1 x̂ × 100 ẑ)·ŷ = +10 N·m, and so is the disc's axial moment."""
+    from spinekit.core.study import run_study
+
+    measures = "".join(f'<measure name="{m}" role="driven" reaction="on"><constant value="0"/></measure>'
+                       for m in ("tx", "ty", "tz", "rz", "rx", "ry"))
+    p = tmp_path / "m.xml"
+    p.write_text('<model name="toy">\n<gravity value="0 0 0"/>\n'
+                 '<body name="b" mass="1" com="0 0 0" inertia="0.01 0.01 0.01 0 0 0"/>\n'
+                 f'<joint name="j" type="six-dof" parent="ground" child="b">{measures}</joint>\n'
+                 '<load name="push" body="b" at="0.1 0 0" force="0 0 100"/>\n'
+                 '<disc joint="j" area="0.0015"/>\n</model>\n')
+    res = run_study(str(p), os.path.join(ROOT, "models", "tasks", "standing.xml"), warn=False)
+    tau = res.frames[0].joint_forces["j"]
+    np.testing.assert_allclose(tau, [0.0, 0.0, -100.0, 0.0, 0.0, 10.0], atol=1e-9)
+    jl = res.frames[0].load("j")
+    assert jl.moment_axial == pytest.approx(10.0, abs=1e-9) and jl.shear_lat == pytest.approx(-100.0, abs=1e-9)
+
+
+def test_a_subject_of_the_models_mass_but_another_height_is_scaled():
+    """70 kg and 1.85 m on the 70 kg / 1.68 m reference: scaled in length (the mass matches)."""
+    from spinekit.core.study import run_study
+    from spinekit.core.task import Task
+
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", "thoracolumbar_noribcage.xml"))
+    assert model.reference_mass == 70.0 and model.reference_height != 1.85
+    res = run_study(model, Task("tall", subject_mass=70.0, subject_height=1.85), warn=False)
+    assert res.model.reference_height == pytest.approx(1.85) and res.manifest()["task"]["scaled"] is True
+    k = 1.85 / model.reference_height
+    b0, b1 = model.body("T8"), res.model.body("T8")
+    np.testing.assert_allclose(np.asarray(b1.com), k * np.asarray(b0.com), rtol=1e-9, atol=1e-12)
+
+
+def test_the_top_level_forwards_the_names_a_script_needs():
+    """spinekit.run_study and spinekit.Task were AttributeError: 'run_study' with nothing else."""
+    import spinekit.core.study as study
+    import spinekit.core.task as task
+
+    assert spinekit.run_study is study.run_study and spinekit.write_outputs is study.write_outputs
+    assert spinekit.Task is task.Task and spinekit.HandLoad is task.HandLoad and spinekit.Keyframe is task.Keyframe
+    with pytest.raises(AttributeError, match="no attribute 'run'; the top level has .*run_study"):
+        spinekit.run

@@ -271,3 +271,21 @@ def test_a_posture_is_held_still_before_the_first_and_after_the_last_keyframe():
     for t, value in ((0.0, 0.0), (0.5, 0.0), (2.5, 0.5), (3.0, 0.5)):
         assert variables(model, task, t)["flexion"] == (pytest.approx(value, abs=1e-15), 0.0, 0.0), t
     assert abs(variables(model, task, 1.5)["flexion"][1]) > 0.1  # moving in between
+
+
+def test_interpolated_posture_value_rate_and_acceleration_in_closed_form():
+    """Two keyframes, 0 and 60° over T = 3 s: the clamped cubic is θ₁(3s² − 2s³), s = t/T, so
+    θ' = 6θ₁(s − s²)/T and θ'' = θ₁(6 − 12s)/T², the acceleration at the keyframes included
+    (a mutation returning the rate as the acceleration, or zeroing it at the ends, survived).
+    A derived variable (lumbar-flexion = 0.882353 × flexion) scales all three."""
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", "thoracolumbar_noribcage.xml"))
+    th1, T = math.radians(60.0), 3.0
+    task = Task("ramp", frames=4, duration=T,
+                postures=(Keyframe(0.0, (("flexion", 0.0),)), Keyframe(T, (("flexion", th1),))))
+    frac = next(v.fraction for v in model.variables if v.name == "lumbar-flexion")
+    for t in (0.0, 0.7, 3.0):
+        s = t / T
+        want = (th1 * (3 * s * s - 2 * s ** 3), 6 * th1 * (s - s * s) / T, th1 * (6 - 12 * s) / T ** 2)
+        got = variables(model, task, t)
+        np.testing.assert_allclose(got["flexion"], want, atol=1e-12)
+        np.testing.assert_allclose(got["lumbar-flexion"], [frac * w for w in want], atol=1e-12)

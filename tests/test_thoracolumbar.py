@@ -480,3 +480,20 @@ def _is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+def test_a_positive_rib_rotation_raises_the_right_ribs_and_lowers_the_left(rib):
+    """The sign of CV_<n>_<s>.rz (docs/outputs.md): the rotation is about the parent frame's z
+    axis, head → tubercle, which points backwards and to the right on the right and to the left
+    on the left, so +rz moves a right rib's sternal end up (elevation) and a left rib's down."""
+    from spinekit.core.posture import frame_pose, neutral_poses
+
+    P = neutral_poses(rib)
+    for n in range(1, 11):
+        for side, sign in (("r", 1.0), ("l", -1.0)):
+            cv, cs = rib.joint_map[f"CV_{n}_{side}"], rib.joint_map[f"CS_{n}_{side}"]
+            o, R = frame_pose(rib, P, cv.parent, cv.parent_frame)
+            end, _ = frame_pose(rib, P, cs.parent, cs.parent_frame)  # the rib's costosternal end
+            assert cs.parent == cv.child == f"rib_{n}_{side}"
+            up = np.cross(R[:, 2], end - o)[1]  # m/s upward per rad/s of +rz
+            assert sign * up > 0.05, (n, side, up)

@@ -113,7 +113,8 @@ class ContactSet:
         return ContactColumns(C, self.names, gaps, active, nrm, p)
 
     def generalized_forces(self, poses, forces: np.ndarray) -> np.ndarray:
-        """Body forces (6n,) of contact forces (c,) N held at their values (inactive or not)."""
+        """Body forces (6n,) of contact forces (c,) N held at their values, at ``poses``: a
+        contact open there (gap above its distance) carries nothing, whatever its force."""
         if not len(self.names):
             return np.zeros(6 * self.n)
         cc = self.evaluate(poses)
