@@ -717,3 +717,21 @@ def test_the_top_level_forwards_the_names_a_script_needs():
     assert spinekit.Task is task.Task and spinekit.HandLoad is task.HandLoad and spinekit.Keyframe is task.Keyframe
     with pytest.raises(AttributeError, match="no attribute 'run'; the top level has .*run_study"):
         spinekit.run
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_f606_marks_a_jump_up_or_down(sign):
+    """branch_jumps on a made-up motion: rib rotations creeping by 0.01 rad per frame, then one
+    frame turned by 0.35 rad either way (a mutation that saw only upward jumps survived)."""
+    from types import SimpleNamespace
+
+    from spinekit.core.study import branch_jumps
+
+    xs = [0.01 * k for k in range(10)]
+    xs = xs[:6] + [x + sign * 0.35 for x in xs[6:]]
+    frames = [SimpleNamespace(time=0.1 * k, solution=SimpleNamespace(displacements={"CV_10_l.rz": x, "L4L5.tx": 0.0}))
+              for k, x in enumerate(xs)]
+    (found,) = branch_jumps(frames, "t.xml")
+    k, d = found
+    step = abs(0.01 + sign * 0.35)
+    assert k == 6 and d.code == "F606" and f"CV_10_l.rz by {step:.2f} rad" in d.message and "frame 5's" in d.message

@@ -217,7 +217,7 @@ def test_every_shipped_task_round_trips_through_the_writer(tmp_path):
      "T402", "two postures at time 0 s"),
     (lambda: Task("t", 3, 1.0, postures=(Keyframe(0.0, (("flexion", 0.1),)), Keyframe(1.0, (("lumbar-flexion", 0.2),)))),
      "T403", "mix flexion"),
-    (lambda: Task("t", 1, 0.0, postures=(Keyframe(0.0, {"flexion": 0.2}),)), "T401", "must be a Keyframe"),
+    (lambda: Task("t", 1, 0.0, postures=(Keyframe(0.0, ("flexion", 0.2)),)), "T401", "must be a Keyframe"),
     (lambda: Task("t", 1, 0.0, hand_loads=(HandLoad(0.0, 5.0, (0.3, 0.2)),)), "T401", "must be a HandLoad"),
     (lambda: Task("t", 1, 0.0, hand_loads=(HandLoad(0.0, -5.0, (0.3, 0.2, 0.0)),)), "T401", "is negative"),
     (lambda: Task("t", 1, 0.0, postures=(Keyframe(0.0, (("flexion", 30.0),)),)), "T404", "in radians"),
@@ -289,3 +289,11 @@ def test_interpolated_posture_value_rate_and_acceleration_in_closed_form():
         got = variables(model, task, t)
         np.testing.assert_allclose(got["flexion"], want, atol=1e-12)
         np.testing.assert_allclose(got["lumbar-flexion"], [frac * w for w in want], atol=1e-12)
+
+
+def test_a_keyframe_takes_a_mapping_and_a_model_lists_its_muscle_groups():
+    k = Keyframe(2.0, {"flexion": 0.5, "pelvis-tilt": 0.1})
+    assert k == Keyframe(2.0, (("flexion", 0.5), ("pelvis-tilt", 0.1))) and isinstance(k.values, tuple)
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", "examples", "lumbar_small.xml"))
+    assert model.muscle_groups == {"erector_spinae": ("ES_l", "ES_r"), "multifidus": ("MF_l", "MF_r"),
+                                   "rectus_abdominis": ("RA_l", "RA_r")}

@@ -386,8 +386,17 @@ class Model:
 
     @property
     def total_mass(self) -> float:
-        """Sum of body masses (kg)."""
+        """Sum of body masses (kg): the bodies only, not the weights the model lumps as loads
+        (the head and neck of the thoracolumbar models) nor the arms of its hand-load rule."""
         return float(sum(b.mass for b in self.bodies))
+
+    @property
+    def muscle_groups(self) -> dict[str, tuple[str, ...]]:
+        """Group → the names of its muscles, in model order (ungrouped muscles under "")."""
+        out: dict[str, list[str]] = {}
+        for m in self.muscles:
+            out.setdefault(m.group, []).append(m.name)
+        return {g: tuple(v) for g, v in out.items()}
 
     @property
     def elastic_elements(self) -> tuple:

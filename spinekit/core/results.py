@@ -120,7 +120,7 @@ def joint_load(model: Model, poses: Poses, joint: str, tau, elastic=None) -> Joi
     idp = None
     disc = next((d for d in model.discs if d.joint == joint), None)
     if disc is not None:
-        idp = idp_mpa(f[1], disc.area, disc.idp_factor)
+        idp = float(idp_mpa(f[1], disc.area, disc.idp_factor))
     return JointLoad(joint, float(f[1]), float(f[0]), float(f[2]), float(m[0]), float(m[1]), float(m[2]), idp)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,11 +25,16 @@ MIN_DURATION = 1e-3
 
 @dataclass(frozen=True)
 class Keyframe:
-    """Posture at ``time`` (s): variable name → angle (rad)."""
+    """Posture at ``time`` (s): variable name → angle (rad), as pairs or a mapping
+    (``Keyframe(0.5, {"flexion": math.radians(40)})``; kept as a tuple of pairs)."""
 
     time: float
     values: tuple[tuple[str, float], ...]
     line: int = field(default=0, compare=False)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.values, Mapping):
+            object.__setattr__(self, "values", tuple(self.values.items()))
 
 
 @dataclass(frozen=True)
