@@ -35,7 +35,6 @@ def _tilted_model(alpha, beta=0.0):
 
 def _tau_for(m, poses, F_world, M_about_disc=np.zeros(3)):
     """Generalized measure forces whose wrench on the child is F at the disc centre plus M."""
-    j = m.joint("disc")
     ra, Ra = poses.pose("lo")
     rb, Rb = poses.pose("up")
     fa, fb = m.frame("lo", "disc"), m.frame("up", "disc")

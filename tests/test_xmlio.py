@@ -1,7 +1,6 @@
 """Model files: the examples load, units convert to SI, and write → read gives an equal model."""
 
 import math
-import re
 import os
 
 import pytest

@@ -37,7 +37,6 @@ from spinekit.core.errors import SpinekitError
 from spinekit.core.fdk import limit_step, sensitivity, singular_measures, f602
 from spinekit.core.protocols import FrameSolution
 from spinekit.plugins.solvers.fdk import Evaluation, FDKSolver
-from spinekit.plugins.solvers.rigid import RigidSolver
 
 KIND = "fdk-linearised"
 
@@ -62,18 +61,13 @@ class ConcurrentFDKSolver(FDKSolver):
                  jacobian: str = "broyden", extrapolate: bool = True, contacts: bool = False,
                  eliminate_reactions: bool = True, reserves: bool = False, stiffness_scale: float = 1.0,
                  cvxpy_solver: str = "", time_limit: float = 0.0):
-        RigidSolver.__init__(self, eliminate_reactions=eliminate_reactions, reserves=reserves,
-                             stiffness_scale=stiffness_scale, cvxpy_solver=cvxpy_solver)
-        self.tolerance = tolerance
-        self.max_iterations = max_iterations
-        self.max_step = max_step
-        self.max_step_rotation = max_step_rotation
-        self.line_search = line_search
-        self.on_nonconvergence = on_nonconvergence
-        self.jacobian = jacobian
-        self.extrapolate = extrapolate
-        self.contacts = contacts
-        self.time_limit = time_limit
+        super().__init__(tolerance=tolerance, max_iterations=max_iterations, max_step=max_step,
+                         max_step_rotation=max_step_rotation, line_search=line_search,
+                         on_nonconvergence=on_nonconvergence, jacobian=jacobian, extrapolate=extrapolate,
+                         contacts=contacts, eliminate_reactions=eliminate_reactions, reserves=reserves,
+                         stiffness_scale=stiffness_scale, cvxpy_solver=cvxpy_solver, time_limit=time_limit)
+        for key in ("inner_iterations", "restart", "partition"):  # not options here: the class data
+            del self.__dict__[key]
 
     def _kinds(self, meas) -> dict:
         return {nm: KIND for nm in meas.names}
