@@ -940,7 +940,10 @@ def write_failure(outdir: str, error: SpinekitError, *, criterion: str, solver: 
             mhash = model_hash(model)
         except Exception:  # noqa: BLE001 - a model that cannot even be written still gets its failure recorded
             mhash = ""
-        stub = StudyResult(model, task, [], criterion, solver, dict(settings or {}), wall_time, mhash)
+        from spinekit.core.checks import model_origin
+
+        stub = StudyResult(model, task, [], criterion, solver, dict(settings or {}), wall_time, mhash,
+                           model_edited=model_origin(model) != "file")
         man = json.loads(run_files(stub, parameters, batch)["manifest.json"])  # the layout of a finished run's
     else:
         def ref(x):
