@@ -334,6 +334,7 @@ def test_export_refuses_loops(work):
         export_osim(model, str(work / "fourbar.osim"))
     d = exc.value.diagnostics[0]
     assert d.code == "E811" and "loop-closing joints: D (revolute)" in d.message and d.line > 0
+    assert "--loops constraints" in d.message and "Python: loops=\"constraints\"" in d.message  # both ways of asking
     with pytest.raises(SpinekitError) as exc:
         export_osim(model, str(work / "fourbar.osim"), loops="constraints")
     assert [d.code for d in exc.value.diagnostics] == ["E812"]

@@ -735,3 +735,15 @@ def test_f606_marks_a_jump_up_or_down(sign):
     k, d = found
     step = abs(0.01 + sign * 0.35)
     assert k == 6 and d.code == "F606" and f"CV_10_l.rz by {step:.2f} rad" in d.message and "frame 5's" in d.message
+
+
+def test_a_run_that_fails_says_the_warnings_that_explain_it():
+    """flexion 3.0 meant as 3° is 172° in radians: R501, and the T410 warning that says why was
+    lost with the error. It now follows the error, in Python and in `spinekit run`."""
+    from spinekit.core.errors import SpinekitError
+
+    model = spinekit.load_model(os.path.join(ROOT, "models", "xml", "thoracolumbar_noribcage.xml"))
+    with pytest.raises(SpinekitError) as e:
+        spinekit.run_study(model, spinekit.Task("deg", postures=(spinekit.Keyframe(0.0, {"flexion": 3.0}),)))
+    codes = [d.code for d in e.value.diagnostics]
+    assert codes[0] == "R501" and "T410" in codes and "171.887 deg" in str(e.value)

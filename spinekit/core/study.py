@@ -790,16 +790,16 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
         try:
             sol = solv.solve_frame(model, fi, crit)
         except DegeneratePathError as exc:  # M209 from the path geometry: say which frame
-            raise exc.at(label) from None
-        except SpinekitError:
-            raise
+            raise _with_warnings(exc.at(label), warnings) from None
+        except SpinekitError as exc:
+            raise _with_warnings(exc, warnings)
         except Exception as exc:  # a third-party solver's fault is P702 naming it; a built-in's is a bug
             raise registry.plugin_failure(solv, "solve_frame()", exc) from None
         check_solution(model, sol, solv, label)  # a wrong return value is P702, not a crash later
         if not sol.converged and settings.get("on_nonconvergence", getattr(solv, "on_nonconvergence", "error")) != "warn":
-            raise SpinekitError(list(sol.diagnostics)
-                                or [Diagnostic(task.source or task.name, 0, "F601",
-                                               f"{label}: the solver did not converge")])
+            raise _with_warnings(SpinekitError(list(sol.diagnostics)
+                                               or [Diagnostic(task.source or task.name, 0, "F601",
+                                                              f"{label}: the solver did not converge")]), warnings)
         frames.append(frame_result(model, k, t, sol, solv.spec() if hasattr(solv, "spec") else str(solver)))
         if k == 0:
             frames[0].diagnostics[:0] = warnings
@@ -815,6 +815,22 @@ def run_study(model: Model, task: Task, *, criterion="polynomial", solver="rigid
     if warn and result.warnings:
         _warn(result)
     return result
+
+
+#: warnings found before the frames that can explain a frame that cannot be solved: a posture
+#: beyond the range of a derived variable (T410; e.g. 3.0 meant as 3° but read as 172°), contacts
+#: the solver leaves out (F605)
+EXPLAINING_WARNINGS = ("T410", "F605")
+
+
+def _with_warnings(exc: SpinekitError, warnings: Sequence[Diagnostic]) -> SpinekitError:
+    """``exc`` with those of the study's ``warnings`` that `EXPLAINING_WARNINGS` names after its
+    errors."""
+    extra = [w for w in warnings if w.code in EXPLAINING_WARNINGS and w not in exc.diagnostics]
+    if extra:
+        exc.diagnostics.extend(extra)
+        exc.args = ("\n".join(str(d) for d in exc.diagnostics),)
+    return exc
 
 
 def _warn(result: StudyResult) -> None:

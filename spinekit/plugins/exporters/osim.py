@@ -313,7 +313,7 @@ class _Writer:
             raise SpinekitError(Diagnostic(self.col.file, loops[0].line, "E811",
                                            f"the model has {len(loops)} closed loop(s): OpenSim joints form a tree; "
                                            f"loop-closing joints: {names}. Export with --loops constraints (spinekit to-osim; "
-                                           "spinekit export: --exporter osim:loops=constraints) "
+                                           "spinekit export: --exporter osim:loops=constraints; Python: loops=\"constraints\") "
                                            "(weld → WeldConstraint, spherical → PointConstraint, six-dof left out) "
                                            "or open the loops"))
         bad = [j for j in loops if j.type not in ("weld", "spherical", "six-dof")]
