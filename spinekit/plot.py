@@ -7,8 +7,9 @@
   the bottom) for the first frame, the frame of peak L4L5 compression and the last frame;
 - ``muscle_activity.png``: heat map of muscle activity (f/N) by muscle group (rows) over the
   frames (columns, labelled with the task time in s as the IDP plot's axis) — the largest
-  activity in the group, and the force-weighted mean Σ(f·a)/Σf as a second panel; groups come from muscles.csv's ``group`` column (older folders: the model named
-  in the manifest when it can be read), else from the muscle-name prefix;
+  activity in the group, and the force-weighted mean Σ(f·a)/Σf as a second panel; groups come
+  from muscles.csv's ``group`` column (older folders: the model named in the manifest when it
+  can be read), else from the muscle-name prefix;
 - ``idp_over_time.png`` (only for motions, more than one frame): IDP of every level with a
   ``<disc>`` against time, lumbar levels highlighted.
 

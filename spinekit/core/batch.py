@@ -1284,8 +1284,9 @@ def check_output(outdir, given: str | None = None) -> None:
     path = os.path.abspath(os.fspath(outdir))
     given = os.fspath(outdir) if given is None else given
     if not os.fspath(outdir).strip():
-        raise SpinekitError(Diagnostic("-o", 0, "X009", "cannot write the output folder: the path is empty; "
-                                       "give a folder path"))
+        from spinekit.core.results import empty_folder_path
+
+        raise empty_folder_path()
 
     def refuse(why: str):
         raise SpinekitError(Diagnostic(given, 0, "X009", f"cannot write the output folder: {why}"))

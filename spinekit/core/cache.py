@@ -13,6 +13,9 @@ from typing import TypeVar
 T = TypeVar("T")
 #: the attribute of a model object that holds its cache
 ATTRIBUTE = "_spinekit_cache"
+#: the cache key that records how a model was checked: "file" (`xmlio.load_model`) or "python"
+#: (`checks.checked_model`); the one entry a pickle or copy keeps (`Model.__getstate__`)
+CHECKED = "checked"
 
 
 def per_model(model, key: Hashable, build: Callable[[], T]) -> T:

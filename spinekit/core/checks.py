@@ -54,7 +54,7 @@ def checked_model(model: Model) -> Model:
     (at the lines of ``model.source``, where its elements were read from). Once per model
     object: a model read by `load_model` was checked then; one made or edited in Python
     (``dataclasses.replace``) is checked on first use, as `run_study` does."""
-    from spinekit.core.cache import per_model
+    from spinekit.core.cache import CHECKED, per_model
 
     def check() -> str:
         col = Collector(model.source or f"<model {model.name!r}>")
@@ -66,15 +66,10 @@ def checked_model(model: Model) -> Model:
     return model
 
 
-#: the per-model cache key that records how a model was checked: "file" (`load_model`) or
-#: "python" (`checked_model`, a model made or edited in Python)
-CHECKED = "checked"
-
-
 def model_origin(model: Model) -> str:
     """``"file"`` for a model `load_model` read, ``"python"`` for one made or edited in Python
     (after `checked_model`), ``""`` if neither has seen it."""
-    from spinekit.core.cache import ATTRIBUTE
+    from spinekit.core.cache import ATTRIBUTE, CHECKED
 
     return (model.__dict__.get(ATTRIBUTE) or {}).get(CHECKED, "")
 

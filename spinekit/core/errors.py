@@ -85,6 +85,12 @@ class SpinekitError(Exception):
         self.diagnostics = list(diagnostics)
         super().__init__("\n".join(str(d) for d in self.diagnostics))
 
+    def extend(self, diagnostics) -> "SpinekitError":
+        """Add ``diagnostics`` after those already here (``str()`` says them too); returns self."""
+        self.diagnostics.extend(diagnostics)
+        self.args = ("\n".join(str(d) for d in self.diagnostics),)
+        return self
+
 
 class Collector:
     """Accumulates diagnostics for one file; duplicates (same line and code and text) are dropped."""

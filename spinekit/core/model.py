@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from spinekit.core.cache import ATTRIBUTE as CACHE_ATTRIBUTE
+from spinekit.core.cache import ATTRIBUTE as CACHE_ATTRIBUTE, CHECKED
 
 GROUND = "ground"
 
@@ -408,8 +408,8 @@ class Model:
         was checked (`checks.model_origin`: read from its file, or made in Python) goes along."""
         state = dict(self.__dict__)
         cache = state.pop(CACHE_ATTRIBUTE, None) or {}
-        if "checked" in cache:  # checks.CHECKED
-            state[CACHE_ATTRIBUTE] = {"checked": cache["checked"]}
+        if CHECKED in cache:
+            state[CACHE_ATTRIBUTE] = {CHECKED: cache[CHECKED]}
         return state
 
     def frame(self, body: str, frame: str = ""):

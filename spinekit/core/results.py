@@ -415,13 +415,18 @@ def share(path: str, mode: int) -> None:
         pass
 
 
+def empty_folder_path() -> SpinekitError:
+    """X009 for an empty output folder path (``-o ""``; ``abspath("")`` is the current folder)."""
+    return SpinekitError(Diagnostic("-o", 0, "X009", "cannot write the output folder: the path is empty; "
+                                    "give a folder path"))
+
+
 def check_output(path: str, *, owned: bool = False) -> None:
     """Raise SpinekitError X009 now if ``path`` (an output folder) cannot be written, so that a
     study does not run for nothing (``owned``: see `OutputFolder`). Parent folders made for the
     check are removed again."""
-    if not os.fspath(path).strip():  # abspath("") is the current folder
-        raise SpinekitError(Diagnostic("-o", 0, "X009", "cannot write the output folder: the path is empty; "
-                                       "give a folder path"))
+    if not os.fspath(path).strip():
+        raise empty_folder_path()
     made = []  # missing ancestors, deepest first: OutputFolder makes them
     parent = os.path.dirname(os.path.abspath(os.fspath(path)))
     while parent and not os.path.lexists(parent) and parent != os.path.dirname(parent):

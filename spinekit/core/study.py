@@ -826,11 +826,7 @@ EXPLAINING_WARNINGS = ("T410", "F605")
 def _with_warnings(exc: SpinekitError, warnings: Sequence[Diagnostic]) -> SpinekitError:
     """``exc`` with those of the study's ``warnings`` that `EXPLAINING_WARNINGS` names after its
     errors."""
-    extra = [w for w in warnings if w.code in EXPLAINING_WARNINGS and w not in exc.diagnostics]
-    if extra:
-        exc.diagnostics.extend(extra)
-        exc.args = ("\n".join(str(d) for d in exc.diagnostics),)
-    return exc
+    return exc.extend([w for w in warnings if w.code in EXPLAINING_WARNINGS and w not in exc.diagnostics])
 
 
 def _warn(result: StudyResult) -> None:

@@ -454,8 +454,7 @@ def load_model(path) -> Model:
         col.raise_if_errors()
     model = model_from_element(root, col, source=path)
     col.raise_if_errors()
-    from spinekit.core.cache import per_model
-    from spinekit.core.checks import CHECKED
+    from spinekit.core.cache import CHECKED, per_model
 
     per_model(model, CHECKED, lambda: "file")  # checked as it was read (`checks.checked_model`)
     return model
